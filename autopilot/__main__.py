@@ -223,8 +223,8 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
                  assembler: hil.SensorAssembler, vehicle: Vehicle) -> bool:
     """Answer every sensor sample waiting on the plant socket; True if any arrived.
 
-    The actuator command goes out before the telemetry is encoded: the plant (and every
-    other vehicle in the lockstep) waits for the former only.
+    The actuator command goes out before the neighbour broadcast and the telemetry: the plant
+    (and every other vehicle in the lockstep) waits for the former only.
     """
     got = False
     while True:
@@ -243,7 +243,7 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
                 plant.send(framer.actuators(sample.time_usec, pitch, yaw, thrust, mode))
             except OSError:
                 pass
-            vehicle.send_due_telemetry()
+            vehicle.after_command()
         if fast is not None:
             # In lockstep the next state comes only after this answer: another recv would
             # just raise BlockingIOError (the select loop returns at once if more is waiting).

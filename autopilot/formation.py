@@ -133,6 +133,7 @@ class Formation:
         self.u_d = 0.0
         self.a = 1.0
         self.error = 0.0  # max |xi_j - xi_i_hat| over the live neighbours, m
+        self._outgoing: tuple[float, float, tuple[float, float, float]] | None = None
 
     @classmethod
     @contextmanager
@@ -177,7 +178,9 @@ class Formation:
 
     def step(self, t: float, xi: float, xi_dot: float,
              pos: tuple[float, float, float]) -> tuple[float, float]:
-        """(u_c, u_c_dot) at simulated time t; also broadcasts xi when the slot is due."""
+        """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
+        slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
+        here and the plant waits for the command only (issue 5)."""
         samples = self.channel.poll(t, pos) if self.channel is not None else []
         for ev in self.estimator.update(t, samples):
             if ev.kind == "timeout":
@@ -189,9 +192,14 @@ class Formation:
         for _, xi_hat, _ in self.estimator.terms(t, self.u_d):
             err = max(err, abs(xi - xi_hat))
         self.error = err
-        if self.channel is not None:
-            self.channel.maybe_publish(t, xi, pos)
+        self._outgoing = (t, xi, pos)
         return u_c, u_c_dot
+
+    def publish(self) -> None:
+        """Broadcast the xi of the last :meth:`step` if this vehicle's TDMA slot is due."""
+        if self._outgoing is not None and self.channel is not None:
+            self.channel.maybe_publish(*self._outgoing)
+        self._outgoing = None
 
     def link_summary(self, t: float) -> list[tuple[str, float]]:
         """Link statistics as (NAMED_VALUE_FLOAT name, value) pairs."""

@@ -42,6 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.mission_store import MissionServer
 from autopilot.params import ParamStore
+from comms import mavframe
 from comms.mavudp import is_bad, new_mavlink, parse_datagram
 
 M = mavlink2
@@ -120,9 +121,15 @@ class GcsLink:
     # ------------------------------------------------------------------ sending
     def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
         """Frame ``msg`` (signed when the link signs) with the next sequence number; pymavlink's
-        pack() alone leaves it at 0, which breaks a GCS's packet-loss count."""
-        data = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        pack() alone leaves it at 0, which breaks a GCS's packet-loss count. Unsigned frames
+        take comms.mavframe (the same bytes, a quarter of the cost: telemetry is the
+        autopilot's biggest sender, issue 5)."""
+        mav = self.mav
+        if self.signed:
+            data = msg.pack(mav)
+        else:
+            data = mavframe.frame_message(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+        mav.seq = (mav.seq + 1) % 256
         return data
 
     def send_to(self, msg: mavlink2.MAVLink_message, addr: object) -> None:

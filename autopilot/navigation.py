@@ -118,13 +118,26 @@ def nav_from_sensors(
     normalized (float32 transport). Raises ValueError on NaN/inf input, wrong lengths, or a
     degenerate quaternion; the caller drops such a sample.
     """
-    n, e, d = _finite3("pos", pos)
-    qw, qx, qy, qz = _finite("quat", quat, 4)
-    u, v, w = _finite3("vel_body", vel_body)
-    p, q, r = _finite3("rates", rates)
-    fx, fy, fz = _finite3("specific_force", specific_force)
-    if not math.isfinite(t):
-        raise ValueError(f"t must be finite, got {t!r}")
+    try:
+        n, e, d = pos
+        qw, qx, qy, qz = quat
+        u, v, w = vel_body
+        p, q, r = rates
+        fx, fy, fz = specific_force
+        # One test for all 17 values (NaN and inf propagate through a sum); the per-field
+        # checks below name the culprit (or pass: a sum of huge finite values overflows).
+        finite = math.isfinite(n + e + d + qw + qx + qy + qz + u + v + w + p + q + r + fx + fy
+                               + fz + t)
+    except (TypeError, ValueError):
+        finite = False
+    if not finite:
+        n, e, d = _finite3("pos", pos)
+        qw, qx, qy, qz = _finite("quat", quat, 4)
+        u, v, w = _finite3("vel_body", vel_body)
+        p, q, r = _finite3("rates", rates)
+        fx, fy, fz = _finite3("specific_force", specific_force)
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t!r}")
     norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if norm < 1e-6:
         raise ValueError("quaternion has (near) zero norm")

@@ -436,6 +436,12 @@ class Vehicle:
             self.gcs.broadcast(m)
         return M.MAV_RESULT_ACCEPTED, None
 
+    def after_command(self) -> None:
+        """What a control step sends besides the actuator command, once that has left: the own
+        along-path position to the neighbours, the telemetry due to the ground stations."""
+        self.formation.publish()
+        self.send_due_telemetry()
+
     def send_due_telemetry(self) -> None:
         """Send the streams due at the current simulated time, packed in one datagram per
         ground station (as PX4 does; a MAVLink receiver takes any number of frames per

@@ -9,6 +9,10 @@ maximum):
 * ``inprocess``: the same scenario's closed loop in one process (plant_sim.inprocess: same
   World, same Vehicle code, no sockets, no telemetry), the floor of the SITL's overhead;
   ``paper_over_inprocess`` = paper wall / inprocess wall.
+* ``transport``: the paper's plant in lockstep with three stand-in autopilots that answer every
+  state at once with a fixed command (bench.echo_autopilot: same sockets, codec and waits, no
+  laws, no Zenoh, no telemetry, no GCS): the ceiling the lockstep's MAVLink transport puts on
+  the SITL's real-time factor on this machine.
 * ``scale``: a generated formation (bench.scenarios: rows of five, ring of links) of N = 3, 10,
   30 vehicles in the full SITL, ``--scale-duration`` s simulated.
 * ``paper-spin`` (not in the default set): ``paper`` with ``SITL_SPIN_US=1000``, the optional
@@ -50,6 +54,7 @@ import yaml
 from bench.procmon import ProcessMonitor
 from bench.scenarios import formation
 from comms.hil import SPIN_ENV
+from gcs_tools.ports import PortAllocator
 from gcs_tools.sweep import PORT_RETRIES, PORT_TAKEN
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -143,6 +148,40 @@ def sitl_run(scenario: Path, work: Path, extra: list[str] = (),
     }
 
 
+def transport_run(scenario: Path, work: Path, extra: list[str] = ()) -> dict[str, Any]:
+    """The plant of ``scenario`` driven by bench.echo_autopilot stand-ins (one per vehicle)."""
+    n = len(yaml.safe_load(scenario.read_text())["vehicles"])
+    ports = PortAllocator()
+    plant_ports = {j: ports.udp() for j in range(1, n + 1)}
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    argv = [sys.executable, "-m", "plant_sim", "--scenario", str(scenario), *extra]
+    for j, port in plant_ports.items():
+        argv += ["--port", f"{j}={port}"]
+    with open(work / "plant.log", "w") as log:
+        plant = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+        echoes = [subprocess.Popen([sys.executable, "-m", "bench.echo_autopilot", "--sysid",
+                                    str(j), "--plant-port", str(port), "--idle", "1"],
+                                   cwd=ROOT, env=env) for j, port in plant_ports.items()]
+        try:
+            code = plant.wait(timeout=RUN_TIMEOUT)
+        finally:
+            for proc in [plant, *echoes]:
+                if proc.poll() is None:
+                    proc.terminate()
+                proc.wait(timeout=30)
+    stats = plant_stats(work)
+    if code != 0 or stats is None:
+        return {"error": f"plant exited {code}: {(work / 'plant.log').read_text()[-600:]}"}
+    wall = stats["wall_s"]
+    return {
+        "wall_s": wall,
+        "realtime_factor": stats["realtime_factor"],
+        "vehicle_steps_per_s": stats["vehicles"] * stats["steps"] / wall if wall > 0 else None,
+        "cycle_median_us": stats["cycle_median_us"],
+        "cycle_p99_us": stats["cycle_p99_us"],
+    }
+
+
 def inprocess_run(scenario: Path, work: Path) -> dict[str, Any]:
     code, total, kinds = _monitored(
         [sys.executable, "-m", "plant_sim.inprocess", str(scenario)], ROOT, work / "out.json")
@@ -208,7 +247,7 @@ def _scenario_file(data: dict[str, Any], folder: Path) -> Path:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="paper,inprocess,scale,realtime",
+    ap.add_argument("--cases", default="paper,inprocess,transport,scale,realtime",
                     help="comma-separated cases to run (default all)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per case (default 3)")
     ap.add_argument("--scale", default="3,10,30", help="N of the scale case (default 3,10,30)")
@@ -250,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
                     data["duration"] = 60.0
                     src = _scenario_file(data, folder)
                 res = repeat(args.repeat, lambda w, s=src: inprocess_run(s, w))
+            elif case == "transport":
+                res = repeat(args.repeat, lambda w: transport_run(PAPER, w, paper_extra))
+                res["vehicles"], res["sim_s"] = 3, 60.0 if args.quick else 300.0
             elif case == "scale":
                 res = {}
                 for n in (int(x) for x in args.scale.split(",")):

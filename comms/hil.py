@@ -53,14 +53,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-try:  # pymavlink's own fast CRC-16/MCRF4XX (fastcrc: a dependency of pymavlink 2.4.50), in C
-    from fastcrc.crc16 import mcrf4xx as _crc
-except ImportError:  # pragma: no cover - pymavlink's pure-Python fallback
-    def _crc(data: bytes, crc: int = 0xFFFF) -> int:
-        acc = mavlink2.x25crc()
-        acc.crc = crc
-        acc.accumulate(data)
-        return acc.crc
+from comms import mavframe
 
 PLANT_SYSID = 200
 PLANT_COMPID = 1
@@ -71,10 +64,6 @@ SPIN_ENV = "SITL_SPIN_US"
 DEFAULT_SPIN = 0.0  # s of yielding busy wait before blocking (see the module docstring)
 _IMU_FIELDS = 0b111111  # xacc..zgyro updated
 
-STX_V2 = 0xFD
-_HEADER = struct.Struct("<BBBBBBBHB")  # magic len incompat compat seq sysid compid msgid(24)
-HEADER_LEN = 10
-CRC_LEN = 2
 
 _ODO = mavlink2.MAVLink_odometry_message
 _IMU = mavlink2.MAVLink_highres_imu_message
@@ -84,9 +73,7 @@ HIGHRES_IMU_ID = _IMU.id
 HIL_ACTUATOR_CONTROLS_ID = _ACT.id
 
 # msg id -> (CRC_EXTRA as one byte, full payload length incl. extensions)
-_HOT: dict[int, tuple[bytes, int]] = {
-    cls.id: (bytes((cls.crc_extra,)), cls.unpacker.size) for cls in (_ODO, _IMU, _ACT)
-}
+_HOT = mavframe.known_messages(_ODO, _IMU, _ACT)
 
 # ODOMETRY, wire order: time_usec, x, y, z, q[4], vx, vy, vz, rollspeed, pitchspeed,
 # yawspeed | pose_covariance[21], velocity_covariance[21], frame_id, child_frame_id,
@@ -154,12 +141,8 @@ class Framer:
 
     def frame(self, msg_id: int, crc_extra: bytes, payload: bytes) -> bytes:
         """One unsigned frame of a serialized payload (trailing zeros cut, at least 1 byte)."""
-        payload = payload.rstrip(b"\0") or b"\0"
-        head = _HEADER.pack(STX_V2, len(payload), 0, 0, self.seq, self.sysid, self.compid,
-                            msg_id & 0xFFFF, msg_id >> 16)
-        self.seq = (self.seq + 1) & 0xFF
-        body = head + payload
-        return body + _crc(crc_extra, _crc(body[1:])).to_bytes(2, "little")
+        seq, self.seq = self.seq, (self.seq + 1) & 0xFF
+        return mavframe.frame(seq, self.sysid, self.compid, msg_id, crc_extra, payload)
 
     def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
         """Frame any pymavlink message (the slow, general path) in this sender's sequence."""
@@ -195,26 +178,7 @@ def unframe(data: bytes) -> list[tuple[int, int, int, bytes]] | None:
     None unless ``data`` is one or more whole, CRC-valid, unsigned MAVLink 2 frames of
     ODOMETRY, HIGHRES_IMU or HIL_ACTUATOR_CONTROLS (then the caller uses pymavlink's parser).
     """
-    out = []
-    i, n = 0, len(data)
-    while i < n:
-        if n - i < HEADER_LEN + CRC_LEN or data[i] != STX_V2 or data[i + 2] != 0:
-            return None  # not a frame start, or incompatibility flags (e.g. signed)
-        plen = data[i + 1]
-        end = i + HEADER_LEN + plen + CRC_LEN
-        hot = _HOT.get(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
-        if end > n or hot is None or plen > hot[1]:
-            return None
-        crc_extra, full = hot
-        if _crc(crc_extra, _crc(data[i + 1:end - CRC_LEN])) != data[end - 2] | data[end - 1] << 8:
-            return None
-        payload = data[i + HEADER_LEN:end - CRC_LEN]
-        if plen < full:
-            payload += bytes(full - plen)
-        out.append((data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16, data[i + 5], data[i + 6],
-                    payload))
-        i = end
-    return out or None
+    return mavframe.unframe(data, _HOT)
 
 
 def decode_sensors(data: bytes) -> SensorSample | None:

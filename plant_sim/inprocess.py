@@ -150,6 +150,7 @@ class InProcessLoop:
             if quantize:
                 pitch, yaw, thrust = _F32_COMMAND.unpack(_F32_COMMAND.pack(pitch, yaw, thrust))
             world.set_command(index, pitch, yaw, thrust)
+            vehicle.after_command()
         world.advance(self.dt_us * 1e-6)
         self.step += 1
 

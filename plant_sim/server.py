@@ -242,14 +242,18 @@ class PlantServer:
         n_steps = int(math.ceil(self.duration * 1e6 / self.dt_us - 1e-9))
         perf = time.perf_counter
         ports, missing = self.ports, self._missing
+        answered_in = 0.0  # wall s from the state sent to the last answer, previous cycle
         while self.step < n_steps and not self.stop_requested:
             t0 = perf()
             t_us = self.t_us
             missing.update(p.index for p in ports if not p.dead and p.answered_us != t_us)
             self._send_state()
             sent = first = time.monotonic()
+            # Busy-wait only while the answers came within the budget last cycle: with more
+            # autopilots than CPUs a spinning plant takes the CPU they need (comms.hil).
+            spin = self.spin if answered_in < self.spin else 0.0
             while missing and not self.stop_requested:
-                self._receive(LOCKSTEP_RESEND, self.spin)
+                self._receive(LOCKSTEP_RESEND, spin)
                 if not missing:
                     break
                 now = time.monotonic()
@@ -264,6 +268,7 @@ class PlantServer:
                 elif now - sent > LOCKSTEP_RESEND:
                     self._send_state()  # a datagram may have been lost
                     sent = now
+            answered_in = time.monotonic() - first
             self.world.advance(self.dt_us * 1e-6)
             self.step += 1
             self.cycle_times.append(perf() - t0)

@@ -1,10 +1,11 @@
 """The benchmark's parts: the in-process closed loop (plant_sim.inprocess), the generated
-formations and the process monitor (bench/). Fast: no processes but one short sleeper."""
+formations, the process monitor and the transport case (bench/)."""
 
 # ruff: noqa: E402 - bench/ is a folder of the repository, not an installed package
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import struct
@@ -84,3 +85,16 @@ def test_process_monitor_sees_a_child_and_its_peak_memory():
     assert len(mon.samples) >= 2  # the root and its child
     child = [s for s in mon.samples.values() if s.pid != parent.pid]
     assert max(s.hwm_kb for s in child) > 60 * 1024  # the 64 MB buffer
+
+
+def test_transport_case_runs_the_plant_against_echo_autopilots(tmp_path):
+    """bench's ``transport`` case: the real plant in lockstep with bench.echo_autopilot
+    stand-ins over real sockets; every step is answered and every process has exited."""
+    from bench.__main__ import PAPER, transport_run
+
+    res = transport_run(PAPER, tmp_path, ["--duration", "2"])
+    assert "error" not in res, res
+    stats = json.loads((tmp_path / "plant.log").read_text().split(" stats ", 1)[1].splitlines()[0])
+    assert stats["steps"] == 200 and stats["vehicles"] == 3
+    assert stats["bad_packets"] == 0 and stats["wrong_sender"] == 0
+    assert res["realtime_factor"] > 1.0  # lockstep: as fast as the machine allows

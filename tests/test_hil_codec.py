@@ -193,3 +193,50 @@ def test_world_command_mapping_agrees_with_the_actuator_model():
         ref, n_bad = normalized_to_physical(np.array([[0.0, pitch, yaw, thrust]]), world.vehicle)
         assert world.cmd[0].tolist() == ref[0].tolist()
         assert bad == (n_bad > 0)
+
+
+def _random_message(cls: type, rng: random.Random) -> mavlink2.MAVLink_message:
+    """An instance of ``cls`` with random field values of the right types (some zero, so
+    trailing-zero truncation is exercised)."""
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    args = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        n = lengths[name]
+
+        def value(ftype: str = ftype) -> float | int:
+            if rng.random() < 0.3:
+                return 0
+            if ftype in ("float", "double"):
+                return rng.uniform(-1e4, 1e4)
+            bits = int("".join(c for c in ftype if c.isdigit()) or 8)
+            if ftype.startswith("u") or ftype == "char":
+                return rng.randrange(0, 2 ** bits)
+            return rng.randrange(-2 ** (bits - 1), 2 ** (bits - 1))
+
+        if ftype == "char":
+            args.append(bytes(rng.randrange(32, 127) for _ in range(rng.randrange(0, n + 1))))
+        elif n:
+            args.append([value() for _ in range(n)])
+        else:
+            args.append(value())
+    return cls(*args)
+
+
+def test_mavframe_frames_every_common_message_like_pymavlink() -> None:
+    """comms.mavframe.frame_message (the autopilot's unsigned GCS link) gives pymavlink's bytes
+    for every message of the common dialect, random values, any sequence number and ids."""
+    from comms import mavframe
+
+    rng = random.Random(5)
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    checked = 0
+    for cls in mavlink2.mavlink_map.values():
+        for _ in range(3):
+            msg = _random_message(cls, rng)
+            mav.seq = rng.randrange(256)
+            mav.srcSystem, mav.srcComponent = rng.randrange(1, 255), rng.randrange(256)
+            want = msg.pack(mav)
+            assert mavframe.frame_message(msg, mav.seq, mav.srcSystem, mav.srcComponent) == \
+                want, cls.__name__
+            checked += 1
+    assert checked >= 3 * 200  # the common dialect has ~230 messages

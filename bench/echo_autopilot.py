@@ -1,0 +1,71 @@
+"""``python -m bench.echo_autopilot --sysid J --plant-port P``: the lockstep's transport alone.
+
+A stand-in autopilot for the benchmark's ``transport`` case: it says hello to the plant with a
+HEARTBEAT, then answers every state at once with a fixed HIL_ACTUATOR_CONTROLS (armed, AUTO),
+through the same sockets, codec and wait (comms.hil) as the real autopilot, but without the
+laws, the Zenoh link or the telemetry. A plant driven by these runs as fast as the lockstep's
+MAVLink transport allows on the machine: the ceiling of the SITL's real-time factor. It exits
+once the plant has been silent for ``--idle`` s (the plant exits after its duration) or on
+SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import sys
+import time
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from comms import hil
+
+THRUST = 0.5  # the fixed command: half thrust, fins centred
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.echo_autopilot",
+                                 description=__doc__.split("\n")[0])
+    ap.add_argument("--sysid", type=int, required=True, help="vehicle system id J")
+    ap.add_argument("--plant-port", type=int, required=True, help="the plant's port of vehicle J")
+    ap.add_argument("--idle", type=float, default=3.0,
+                    help="exit after the plant was silent this many wall s (default 3)")
+    args = ap.parse_args(argv)
+
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.connect(("127.0.0.1", args.plant_port))
+    sock.setblocking(False)
+    framer = hil.Framer(args.sysid, hil.AUTOPILOT_COMPID)
+    mav = hil.new_mavlink(args.sysid, hil.AUTOPILOT_COMPID)
+    hello = mav.heartbeat_encode(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC,
+                                 hil.ARMED_AUTO, 0, mavlink2.MAV_STATE_ACTIVE)
+    heard = time.monotonic()
+    while not stop:
+        if not hil.wait_readable([sock], 0.1):
+            if time.monotonic() - heard > args.idle:
+                break
+            try:
+                sock.send(framer.pack(hello))  # until the plant knows our address
+            except OSError:
+                pass
+            continue
+        heard = time.monotonic()
+        while True:
+            try:
+                data = sock.recv(4096)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                break
+            sample = hil.decode_sensors(data)
+            if sample is not None:
+                sock.send(framer.actuators(sample.time_usec, 0.0, 0.0, THRUST, hil.ARMED_AUTO))
+    sock.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
