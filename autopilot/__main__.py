@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
         socks = [plant, gcs_sock]
         # Busy-wait (comms.hil.wait_readable) only while samples come faster than the budget:
         # in lockstep at speed, never in real time.
-        spin, sample_gap = hil.spin_budget(), math.inf
+        spin, sample_gap = hil.spin_budget(hil.AUTOPILOT_SPIN), math.inf
         while not stop.requested:
             ready = hil.wait_readable(socks, 0.05, spin if sample_gap < spin else 0.0)
             wall = time.monotonic()

@@ -15,8 +15,9 @@ maximum):
   the SITL's real-time factor on this machine.
 * ``scale``: a generated formation (bench.scenarios: rows of five, ring of links) of N = 3, 10,
   30 vehicles in the full SITL, ``--scale-duration`` s simulated.
-* ``paper-spin`` (not in the default set): ``paper`` with ``SITL_SPIN_US=1000``, the optional
-  yielding busy wait of comms.hil.wait_readable.
+* ``paper-spin`` and ``paper-nospin`` (not in the default set): ``paper`` with
+  ``SITL_SPIN_US=1000`` (every process busy-waits up to 1 ms, comms.hil.wait_readable) and
+  with ``SITL_SPIN_US=0`` (none does; by default only the plant does).
 * ``realtime``: N = 30 in real-time mode (``--realtime``, 100 Hz) for ``--rt-duration`` s:
   fraction of vehicle-cycles whose answer missed its period, and the lateness of the cycle
   starts against their schedule (jitter).
@@ -61,7 +62,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"
 MISSION = ROOT / "gcs_tools" / "mission.py"
 RUN_TIMEOUT = 900.0  # wall s for one run before it is stopped
-SPIN_US = 1000  # the paper-spin case: comms.hil's optional busy wait, microseconds
+SPIN_CASES = {"paper-spin": "1000", "paper-nospin": "0"}  # SITL_SPIN_US, microseconds
 
 
 def machine() -> dict[str, Any]:
@@ -276,8 +277,8 @@ def main(argv: list[str] | None = None) -> int:
         for case in cases:
             t0 = time.monotonic()
             print(f"bench: {case} ...", file=sys.stderr, flush=True)
-            if case in ("paper", "paper-spin"):
-                env = {SPIN_ENV: str(SPIN_US)} if case == "paper-spin" else None
+            if case == "paper" or case in SPIN_CASES:
+                env = {SPIN_ENV: SPIN_CASES[case]} if case in SPIN_CASES else None
                 res = repeat(args.repeat, lambda w, e=env: sitl_run(PAPER, w, paper_extra, e))
                 res["vehicles"], res["sim_s"] = 3, 60.0 if args.quick else 300.0
                 if env:

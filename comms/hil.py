@@ -34,10 +34,16 @@ CPU per wake-up, and the code that runs after a vCPU has idled runs 2-3 times sl
 the plant's per-step work 22 us after a busy wait, 56-82 us after sleeping 50 us-1 ms in
 select). A waiter may therefore first poll for up to ``spin`` s, yielding the CPU between polls
 (``sched_yield``: a runnable process on the same CPU goes first), then block; callers spin only
-while answers are expected within that budget (lockstep), never in real-time mode. It is off by
-default (``SITL_SPIN_US`` in the environment sets the budget in microseconds): on an idle
-machine 1000 us made the paper's mission ~15 % faster (cycle median 375 vs 446 us) for ~25 %
-more CPU, and with other work on the machine (parallel sweep runs, a test suite) it lost.
+while answers are expected within that budget (lockstep), never in real-time mode.
+
+Defaults (issue 5, paper mission, runs interleaved on the project's machine, medians of 3): the
+plant spins up to ``PLANT_SPIN`` = 1 ms while it waits for the answers, and only while last
+cycle's answers came within that budget (so not with more autopilots than CPUs can answer in
+time); the autopilots do not spin (``AUTOPILOT_SPIN`` = 0). No spinning: 22.4x real time;
+plant only: 23.7x; everything at 1 ms: 24.1x, at 0.5 ms: 25.1x, but with four spinners the
+autopilots burn 20-40 % more CPU, which parallel runs on the same machine pay for.
+``SITL_SPIN_US`` in the environment sets one budget (microseconds) for every process; 0 turns
+spinning off (gcs_tools.sweep does so when it runs several missions at once).
 """
 
 from __future__ import annotations
@@ -61,7 +67,8 @@ AUTOPILOT_COMPID = 1
 
 ARMED_AUTO = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED | mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
 SPIN_ENV = "SITL_SPIN_US"
-DEFAULT_SPIN = 0.0  # s of yielding busy wait before blocking (see the module docstring)
+PLANT_SPIN = 1e-3  # s of yielding busy wait before blocking, by default (module docstring)
+AUTOPILOT_SPIN = 0.0
 _IMU_FIELDS = 0b111111  # xacc..zgyro updated
 
 
@@ -244,15 +251,15 @@ def decode_actuators(msg: mavlink2.MAVLink_message) -> ActuatorSample | None:
     return ActuatorSample(msg.time_usec, c[1], c[2], c[3], msg.mode)
 
 
-def spin_budget() -> float:
-    """The busy-wait budget in s: ``SITL_SPIN_US`` microseconds if set, else DEFAULT_SPIN."""
+def spin_budget(default: float) -> float:
+    """The busy-wait budget in s: ``SITL_SPIN_US`` microseconds if set, else ``default``."""
     raw = os.environ.get(SPIN_ENV)
     if raw is None:
-        return DEFAULT_SPIN
+        return default
     try:
         value = float(raw) * 1e-6
     except ValueError:
-        return DEFAULT_SPIN
+        return default
     return value if math.isfinite(value) and value > 0.0 else 0.0
 
 

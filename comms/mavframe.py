@@ -61,14 +61,10 @@ def frame_message(msg: mavlink2.MAVLink_message, seq: int, sysid: int, compid: i
     return frame(seq, sysid, compid, msg.get_msgId(), bytes((msg.crc_extra,)), payload_of(msg))
 
 
-def unframe(data: bytes, known: dict[int, tuple[bytes, int]]
-            ) -> list[tuple[int, int, int, bytes]] | None:
-    """(msg_id, sysid, compid, payload zero-padded to full length) of every frame.
-
-    ``known`` maps the accepted message ids to (CRC_EXTRA as one byte, full payload length).
-    None unless ``data`` is one or more whole, CRC-valid, unsigned MAVLink 2 frames of those
-    ids (the caller then falls back on pymavlink's parser).
-    """
+def _scan(data: bytes, known: dict[int, tuple[bytes, int]]
+          ) -> list[tuple[int, int, int]] | None:
+    """(start, end, msg_id) of every frame of ``data``; None unless it is nothing but whole,
+    CRC-valid, unsigned MAVLink 2 frames of the ids in ``known`` (see :func:`unframe`)."""
     out = []
     i, n = 0, len(data)
     while i < n:
@@ -80,17 +76,84 @@ def unframe(data: bytes, known: dict[int, tuple[bytes, int]]
         entry = known.get(msg_id)
         if end > n or entry is None or plen > entry[1]:
             return None
-        crc_extra, full = entry
-        if crc16(crc_extra, crc16(data[i + 1:end - CRC_LEN])) != data[end - 2] | data[end - 1] << 8:
+        if crc16(entry[0], crc16(data[i + 1:end - CRC_LEN])) != data[end - 2] | data[end - 1] << 8:
             return None
-        payload = data[i + HEADER_LEN:end - CRC_LEN]
-        if plen < full:
-            payload += bytes(full - plen)
-        out.append((msg_id, data[i + 5], data[i + 6], payload))
+        out.append((i, end, msg_id))
         i = end
     return out or None
+
+
+def unframe(data: bytes, known: dict[int, tuple[bytes, int]]
+            ) -> list[tuple[int, int, int, bytes]] | None:
+    """(msg_id, sysid, compid, payload zero-padded to full length) of every frame.
+
+    ``known`` maps the accepted message ids to (CRC_EXTRA as one byte, full payload length).
+    None unless ``data`` is one or more whole, CRC-valid, unsigned MAVLink 2 frames of those
+    ids (the caller then falls back on pymavlink's parser).
+    """
+    frames = _scan(data, known)
+    if frames is None:
+        return None
+    out = []
+    for i, end, msg_id in frames:
+        payload = data[i + HEADER_LEN:end - CRC_LEN]
+        full = known[msg_id][1]
+        if len(payload) < full:
+            payload += bytes(full - len(payload))
+        out.append((msg_id, data[i + 5], data[i + 6], payload))
+    return out
 
 
 def known_messages(*classes: type[mavlink2.MAVLink_message]) -> dict[int, tuple[bytes, int]]:
     """The ``known`` table of :func:`unframe` for some pymavlink message classes."""
     return {cls.id: (bytes((cls.crc_extra,)), cls.unpacker.size) for cls in classes}
+
+
+# Every message of the dialect: CRC_EXTRA, full payload length; and, for decoding, where each
+# constructor argument (declaration order) sits in the unpacked wire-order tuple: pymavlink's
+# decode() rule (index of the first item, number of items: 1 for scalars and char arrays).
+_ALL = known_messages(*mavlink2.mavlink_map.values())
+_FIELDS: dict[int, tuple[type[mavlink2.MAVLink_message], list[tuple[int, int]]]] = {
+    cls.id: (cls, [(sum(cls.lengths[:order]), cls.lengths[order]) for order in cls.orders])
+    for cls in mavlink2.mavlink_map.values()
+}
+
+
+def decode_datagram(data: bytes) -> list[mavlink2.MAVLink_message] | None:
+    """The messages of one datagram, built as pymavlink's ``MAVLink.decode`` builds them
+    (same classes, fields, header, ``get_msgbuf()``), or None unless the datagram is nothing
+    but whole, CRC-valid, unsigned MAVLink 2 frames of messages of the dialect: then the
+    caller uses pymavlink's parser, which also reports what is wrong (comms.mavudp).
+
+    About a quarter of the cost of pymavlink's parser (issue 5: the GCS decodes every
+    telemetry message of every vehicle). Checked against pymavlink in tests/test_hil_codec.py.
+    """
+    frames = _scan(data, _ALL)
+    if frames is None:
+        return None
+    out = []
+    header = mavlink2.MAVLink_header
+    for i, end, msg_id in frames:
+        cls, fields = _FIELDS[msg_id]
+        full = cls.unpacker.size
+        payload = data[i + HEADER_LEN:end - CRC_LEN]
+        if len(payload) < full:
+            payload += bytes(full - len(payload))
+        t = cls.unpacker.unpack(payload)
+        args = []
+        for tip, n in fields:
+            field = t[tip]
+            if n == 1:
+                args.append(field.rstrip(b"\0") if type(field) is bytes else field)
+            else:
+                args.append(list(t[tip:tip + n]))
+        msg = cls(*args)
+        msgbuf = bytearray(data[i:end])
+        msg._signed = False
+        msg._msgbuf = msgbuf
+        msg._payload = msgbuf[6:-CRC_LEN]  # sic: what pymavlink 2.4.50 stores
+        msg._crc = data[end - 2] | data[end - 1] << 8
+        msg._header = header(msg_id, 0, data[i + 3], data[i + 1], data[i + 4], data[i + 5],
+                             data[i + 6])
+        out.append(msg)
+    return out

@@ -35,6 +35,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from comms import mavframe
+
 KEY_BYTES = 32
 SIGNING_EPOCH = 1420070400  # 2015-01-01 00:00:00 UTC, the MAVLink signing epoch
 NEW_STREAM_WINDOW = 60 * 100_000  # 1 min in 10 us units: the spec's limit for a new stream
@@ -113,7 +115,15 @@ def is_bad(msg: mavlink2.MAVLink_message) -> bool:
 
 def parse_datagram(mav: mavlink2.MAVLink, data: bytes) -> list[mavlink2.MAVLink_message]:
     """Every frame of one UDP datagram (BAD_DATA included), parsed independently of earlier
-    datagrams; a truncated frame at the end is returned as one BAD_DATA."""
+    datagrams; a truncated frame at the end is returned as one BAD_DATA.
+
+    Datagrams of whole, valid, unsigned MAVLink 2 frames take comms.mavframe's decoder when
+    ``mav`` does not check signatures (the same messages, a quarter of the cost); anything
+    else, pymavlink's parser."""
+    if mav.signing.secret_key is None:
+        fast = mavframe.decode_datagram(data)
+        if fast is not None:
+            return fast
     mav.buf = bytearray()
     mav.buf_index = 0
     mav.expected_length = mavlink2.HEADER_LEN_V1 + 2

@@ -54,6 +54,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from comms.hil import SPIN_ENV
+
 FIGURES = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s", "loss_ratio",
            "real_time_factor")
 MISSION = REPO_ROOT / "gcs_tools" / "mission.py"
@@ -166,8 +168,13 @@ def figures(run_dir: Path, window: float) -> dict[str, float | None]:
 
 
 def execute(spec: RunSpec, out_dir: Path, extra: Sequence[str], window: float,
-            python: str = sys.executable) -> dict[str, Any]:
-    """Run one spec with mission.py; its CSV row."""
+            python: str = sys.executable, parallel: bool = False) -> dict[str, Any]:
+    """Run one spec with mission.py; its CSV row. ``parallel``: other runs share the machine,
+    so no process busy-waits (comms.hil.wait_readable: a spinning plant takes the CPU the
+    other runs need)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    if parallel:
+        env.setdefault(SPIN_ENV, "0")
     run_dir = out_dir / "runs" / spec.tag
     run_dir.mkdir(parents=True, exist_ok=True)
     src = run_dir.parent / f"{spec.tag}.yaml"
@@ -181,7 +188,7 @@ def execute(spec: RunSpec, out_dir: Path, extra: Sequence[str], window: float,
             proc = subprocess.run(
                 [python, str(MISSION), str(src), "--out", str(run_dir), "--ports", "auto",
                  "--quiet", *extra], cwd=REPO_ROOT, capture_output=True, text=True,
-                timeout=RUN_TIMEOUT, env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+                timeout=RUN_TIMEOUT, env=env)
         except subprocess.TimeoutExpired:
             row["exit_status"] = "timeout"
             break
@@ -303,7 +310,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.monotonic()
     rows: list[dict[str, Any]] = [{}] * len(specs)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {pool.submit(execute, s, args.out, extra, args.window): s for s in specs}
+        parallel = args.jobs > 1 and len(specs) > 1
+        futures = {pool.submit(execute, s, args.out, extra, args.window, parallel=parallel): s
+                   for s in specs}
         for done, fut in enumerate(futures, 1):
             spec = futures[fut]
             rows[spec.index] = fut.result()

@@ -91,7 +91,8 @@ class PlantServer:
         self.lateness: list[float] = []  # real time: cycle start minus its scheduled time, s
         self.missed_deadlines = 0
         self._missing: set[int] = set()  # lockstep: ports that have not answered this step
-        self.spin = 0.0 if realtime else hil.spin_budget()  # lockstep only: answers are quick
+        # Lockstep only: there the answers are quick (comms.hil.wait_readable).
+        self.spin = 0.0 if realtime else hil.spin_budget(hil.PLANT_SPIN)
 
     @property
     def t_us(self) -> int:

@@ -240,3 +240,62 @@ def test_mavframe_frames_every_common_message_like_pymavlink() -> None:
                 want, cls.__name__
             checked += 1
     assert checked >= 3 * 200  # the common dialect has ~230 messages
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
+
+
+def test_mavframe_decodes_every_common_message_like_pymavlink() -> None:
+    """comms.mavframe.decode_datagram builds the messages pymavlink's parser builds (class,
+    every field, header, raw frame, CRC) for datagrams of random messages of every kind."""
+    from comms import mavframe
+
+    rng = random.Random(11)
+    tx = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    rx = hil.new_mavlink(255, 190)
+    classes = list(mavlink2.mavlink_map.values())
+    for k in range(0, len(classes), 3):
+        data = b""
+        for cls in classes[k:k + 3]:
+            tx.seq, tx.srcSystem, tx.srcComponent = (rng.randrange(256), rng.randrange(1, 255),
+                                                     rng.randrange(256))
+            data += _random_message(cls, rng).pack(tx)
+        fast = mavframe.decode_datagram(data)
+        slow = _pymavlink_parse(rx, data)
+        assert fast is not None and len(fast) == len(slow)
+        for f, s in zip(fast, slow, strict=True):
+            assert type(f) is type(s), s.get_type()
+            for name in s.get_fieldnames():
+                assert _same(getattr(f, name), getattr(s, name)), (s.get_type(), name)
+            assert f.get_msgbuf() == s.get_msgbuf() and f.get_payload() == s.get_payload()
+            assert (f.get_crc(), f.get_seq(), f.get_srcSystem(), f.get_srcComponent(),
+                    f.get_msgId(), f.get_signed()) == (s.get_crc(), s.get_seq(),
+                                                      s.get_srcSystem(), s.get_srcComponent(),
+                                                      s.get_msgId(), s.get_signed())
+            assert vars(f.get_header()) == vars(s.get_header())
+
+
+def _pymavlink_parse(mav: mavlink2.MAVLink, data: bytes) -> list[mavlink2.MAVLink_message]:
+    mav.buf, mav.buf_index = bytearray(), 0
+    return mav.parse_buffer(data) or []
+
+
+def test_mavframe_leaves_anything_unusual_to_pymavlink() -> None:
+    from comms import mavframe
+
+    mav = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    good = mav.heartbeat_encode(1, 2, 3, 4, 5).pack(mav)
+    signed = bytearray(good)
+    signed[2] = mavlink2.MAVLINK_IFLAG_SIGNED
+    v1 = mav.heartbeat_encode(1, 2, 3, 4, 5).pack(mav, force_mavlink1=True)
+    unknown = bytearray(good)
+    unknown[7] = 0xEE  # an id outside the dialect (CRC then wrong too)
+    for data in (b"", good[:-1], good + b"\x00", bytes(signed), v1, bytes(unknown),
+                 good[:-1] + bytes([good[-1] ^ 0x55])):
+        assert mavframe.decode_datagram(data) is None, data
+    assert [m.get_type() for m in mavframe.decode_datagram(good + good)] == ["HEARTBEAT"] * 2
