@@ -33,7 +33,7 @@ from autopilot.nominal_model import NominalModel
 U_FLOOR = 0.3
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class ActuatorCommand:
     """Normalized commands in [-1, 1] (design notes table) and which ones were clipped.
 

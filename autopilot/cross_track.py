@@ -47,7 +47,7 @@ class CrossTrackGains:
                 raise ValueError(f"CrossTrackGains.{name} must be finite and > 0, got {value!r}")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class PathRelative:
     """Vehicle state as the laws see it.
 
@@ -112,7 +112,7 @@ class YawReference(NamedTuple):
     e_y_dot: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class CrossTrackOutput:
     """Control accelerations and the internal signals of the laws (diagnostics, tests)."""
 

@@ -76,7 +76,7 @@ def wrap_pi(angle: float) -> float:
     return math.pi if a == -math.pi else a
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class NavState:
     """Navigation solution at sim time ``t`` (s).
 

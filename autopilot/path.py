@@ -113,7 +113,7 @@ def _make_segment(k: int, a: Vec3, b: Vec3, s_start: float) -> Segment:
     return Segment(k, a, b, length, s_start, x, y, z)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class PathState:
     """Output of :meth:`PathTracker.update` (all in path frame k of the active segment).
 
@@ -243,7 +243,7 @@ def _select_segment(
     return seg, p
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class CrossTrackError:
     """(e_y, e_z) of (3.14), along-path x = S_k + x_p, and the segment k it was measured on."""
 

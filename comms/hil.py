@@ -103,7 +103,7 @@ for _s, _cls in ((_ODO_HEAD.size + len(_ODO_TAIL), _ODO), (_IMU_HEAD.size + len(
 del _s, _cls
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class SensorSample:
     """What the plant's ideal navigation system reports for one vehicle at one instant."""
 
@@ -115,7 +115,7 @@ class SensorSample:
     specific_force: tuple[float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class ActuatorSample:
     """One ``HIL_ACTUATOR_CONTROLS`` as the plant reads it."""
 

@@ -100,6 +100,7 @@ class RunOptions:
     ports: PortMode = "contract"
     realtime: bool = False
     speed: float | None = None
+    max_speed: float | None = None  # lockstep paced to at most this real-time factor
     duration: float | None = None
     quiet: bool = False
     log_level: str = "INFO"
@@ -138,6 +139,8 @@ class Launcher:
             argv.append("--realtime")
         if options.speed is not None:
             argv += ["--speed", f"{options.speed:g}"]
+        if options.max_speed is not None:
+            argv += ["--max-speed", f"{options.max_speed:g}"]
         return argv + ["--log-level", options.log_level]
 
     def autopilot(
@@ -759,6 +762,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--speed", type=positive_float, help="real-time factor for the plant (implies --realtime)"
     )
+    ap.add_argument(
+        "--max-speed", type=positive_float, metavar="K",
+        help="lockstep, but at most K x real time (to watch a run, or to give a fault injected "
+        "by wall-clock timing a known length in simulated time); default: as fast as possible",
+    )
     ap.add_argument("--duration", type=positive_float, help="override the scenario's duration, s")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     ap.add_argument("--quiet", action="store_true", help="no progress or summary, errors only")
@@ -799,9 +807,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.vehicle and not args.no_spawn:
         ap.error("--vehicle needs --no-spawn (mission.py chooses the addresses it starts)")
-    if args.no_spawn and (args.realtime or args.speed is not None or args.ports != "contract"):
-        ap.error("--realtime, --speed and --ports apply to processes mission.py starts; with "
-                 "--no-spawn give them to the plant you start (see --help)")
+    if args.no_spawn and (args.realtime or args.speed is not None or args.max_speed is not None
+                          or args.ports != "contract"):
+        ap.error("--realtime, --speed, --max-speed and --ports apply to processes mission.py "
+                 "starts; with --no-spawn give them to the plant you start (see --help)")
+    if args.max_speed is not None and (args.realtime or args.speed is not None):
+        ap.error("--max-speed paces the lockstep; with --realtime use --speed")
     return args
 
 
@@ -846,6 +857,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ports=args.ports,
         realtime=args.realtime,
         speed=args.speed,
+        max_speed=args.max_speed,
         duration=args.duration,
         quiet=args.quiet,
         log_level=args.log_level,

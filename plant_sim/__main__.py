@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 
@@ -34,6 +35,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="pace the clock to the wall instead of lockstep")
     ap.add_argument("--speed", type=float, default=1.0,
                     help="with --realtime: simulated seconds per wall second (default 1)")
+    ap.add_argument("--max-speed", type=float, metavar="K",
+                    help="lockstep, but never faster than K simulated s per wall s (default: "
+                    "as fast as the machine allows)")
     ap.add_argument("--duration", type=float, help="override the scenario's duration, s")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
@@ -47,6 +51,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.port_overrides = overrides
     if args.speed <= 0:
         ap.error("--speed must be > 0")
+    if args.max_speed is not None and not (args.max_speed > 0 and math.isfinite(args.max_speed)):
+        ap.error("--max-speed must be a finite number > 0")
+    if args.max_speed is not None and args.realtime:
+        ap.error("--max-speed paces the lockstep; with --realtime use --speed")
     if args.duration is not None and args.duration <= 0:
         ap.error("--duration must be > 0")
     return args
@@ -66,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     world = World(sc)
     try:
         server = PlantServer(world, ports, args.bind, args.duration or sc.duration,
-                             args.realtime, args.speed, log)
+                             args.realtime, args.speed, log, args.max_speed)
     except OSError as e:
         print(f"plant_sim: cannot bind vehicle ports {ports}: {e}", file=sys.stderr)
         return 2
@@ -77,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     log.info("plant up: %d vehicle(s) %s on %s, %s", len(ports), ports, args.bind,
-             f"real time x{args.speed:g}" if args.realtime else "lockstep")
+             f"real time x{args.speed:g}" if args.realtime else "lockstep"
+             + (f" at most x{args.max_speed:g} real time" if args.max_speed else ""))
     try:
         return server.run()
     finally:

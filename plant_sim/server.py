@@ -68,8 +68,11 @@ class PlantServer:
     """Owns the clock, the sockets and the world; ``run()`` until the duration is reached."""
 
     def __init__(self, world: World, ports: dict[int, int], bind: str, duration: float,
-                 realtime: bool, speed: float, log: logging.Logger) -> None:
+                 realtime: bool, speed: float, log: logging.Logger,
+                 max_speed: float | None = None) -> None:
         self.world = world
+        # Lockstep: at most max_speed simulated s per wall s (None: as fast as the machine).
+        self.max_speed = None if realtime else max_speed
         self.log = log
         self.duration = duration
         self.realtime = realtime
@@ -239,11 +242,15 @@ class PlantServer:
         the lockstep: its actuators are zeroed, so it drifts with the propeller stopped and
         the fins centred, and the others go on. It rejoins when it answers a state again.
         Waiting costs no simulated time, so the bound is one control period of sim time.
+        With ``max_speed`` the loop also never runs ahead of ``max_speed`` x real time (a paced
+        lockstep: the same result, at a pace a viewer or a fault-injection test can follow).
         """
         n_steps = int(math.ceil(self.duration * 1e6 / self.dt_us - 1e-9))
         perf = time.perf_counter
         ports, missing = self.ports, self._missing
         answered_in = 0.0  # wall s from the state sent to the last answer, previous cycle
+        period = self.dt_us * 1e-6 / self.max_speed if self.max_speed is not None else 0.0
+        paced_until = time.monotonic()  # wall time the pace allows the last step to end
         while self.step < n_steps and not self.stop_requested:
             t0 = perf()
             t_us = self.t_us
@@ -273,6 +280,13 @@ class PlantServer:
             self.world.advance(self.dt_us * 1e-6)
             self.step += 1
             self.cycle_times.append(perf() - t0)
+            if self.max_speed is not None:
+                paced_until += period
+                ahead = paced_until - time.monotonic()
+                if ahead > 0.0:
+                    time.sleep(ahead)
+                else:  # behind (a stall, a slow machine): no burst to catch up
+                    paced_until -= ahead
 
     def _run_realtime(self) -> None:
         n_steps = int(math.ceil(self.duration * 1e6 / self.dt_us - 1e-9))

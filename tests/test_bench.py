@@ -98,3 +98,12 @@ def test_transport_case_runs_the_plant_against_echo_autopilots(tmp_path):
     assert stats["steps"] == 200 and stats["vehicles"] == 3
     assert stats["bad_packets"] == 0 and stats["wrong_sender"] == 0
     assert res["realtime_factor"] > 1.0  # lockstep: as fast as the machine allows
+
+
+def test_paced_lockstep_never_runs_faster_than_max_speed(tmp_path):
+    """plant_sim --max-speed K: still lockstep (every step answered), at most K x real time."""
+    from bench.__main__ import PAPER, transport_run
+
+    res = transport_run(PAPER, tmp_path, ["--duration", "3", "--max-speed", "10"])
+    assert "error" not in res, res
+    assert 8.0 < res["realtime_factor"] <= 10.05, res

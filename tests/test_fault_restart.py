@@ -44,7 +44,10 @@ def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path)
                      {"id": 2, "offset": [0, 8, 0], "start": {"cross_track": [-2, 0], "u": 2}}],
         "comms": {"period": 0.5, "latency": 0.1},
     }
-    proc, out = start_mission(tmp_path, sc_dict, extra=["--on-loss", "restart"])
+    # Paced: the outage is wall-clock timed (SIGSTOP 3 s, then the restart), and the lone
+    # survivor would otherwise cover hundreds of simulated seconds in it at full speed.
+    proc, out = start_mission(tmp_path, sc_dict,
+                              extra=["--on-loss", "restart", "--max-speed", "20"])
     try:
         log = out / "mission.log"
         assert wait_for(lambda: log.exists() and "armed and started" in log.read_text(), 60.0,
