@@ -3,8 +3,10 @@
 Every combination of the ``--set`` values (a Cartesian product; a single value just overrides
 the key), times ``--seeds`` seeds, is one run of ``gcs_tools/mission.py`` with ``--ports
 auto`` and its own scenario name (so its own Zenoh fleet name): runs never share a port or a
-Zenoh key space, and ``--jobs`` of them go at once. A key is a dotted path into the scenario
-YAML, e.g. ``comms.loss.p``, ``comms.latency``, ``speed``, ``controller.k_u``; a list item by
+Zenoh key space, and ``--jobs`` of them go at once (then without the plant's busy wait,
+``SITL_SPIN_US=0``, which would take the CPU the other runs need). A key is a dotted path into
+the scenario YAML, e.g. ``comms.loss.p``, ``comms.latency``, ``speed``, ``controller.k_u``; a
+list item by
 its index (``vehicles.0.start.u``). Setting a ``comms.loss`` field other than ``model`` while
 the loss model is ``none`` switches it to ``bernoulli``. Seed k (1..N) sets ``comms.seed``
 and ``sensors.seed``.
