@@ -6,10 +6,9 @@ auto`` and its own scenario name (so its own Zenoh fleet name): runs never share
 Zenoh key space, and ``--jobs`` of them go at once (then without the plant's busy wait,
 ``SITL_SPIN_US=0``, which would take the CPU the other runs need). A key is a dotted path into
 the scenario YAML, e.g. ``comms.loss.p``, ``comms.latency``, ``speed``, ``controller.k_u``; a
-list item by
-its index (``vehicles.0.start.u``). Setting a ``comms.loss`` field other than ``model`` while
-the loss model is ``none`` switches it to ``bernoulli``. Seed k (1..N) sets ``comms.seed``
-and ``sensors.seed``.
+list item by its index (``vehicles.0.start.u``). Setting a ``comms.loss`` field other than
+``model`` while the loss model is ``none`` switches it to ``bernoulli``. Seed k (1..N) sets
+``comms.seed`` and ``sensors.seed``.
 
 Output in ``--out DIR``: ``runs/<tag>/`` (each run's folder, as mission.py writes it),
 ``sweep.csv`` (one row per run: the swept values, the seed, the exit status and the figures
