@@ -60,7 +60,8 @@ MAX_ITEMS = 1000
 
 @dataclass(frozen=True)
 class MissionItem:
-    """A waypoint as uploaded: x, y in metres (local) or degrees (global), z in metres."""
+    """One mission item (a waypoint as uploaded, or as a GCS downloads it): x, y in metres
+    (local frames) or degrees (global), z in metres; param1-4 as sent (unused here)."""
 
     seq: int
     frame: int
@@ -68,6 +69,7 @@ class MissionItem:
     x: float
     y: float
     z: float
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def to_ned(self, origin: Origin) -> tuple[float, float, float]:
         if self.frame in LOCAL_FRAMES:

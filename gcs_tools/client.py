@@ -26,11 +26,11 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
 from types import TracebackType
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.mission_store import MissionItem
 from comms.mavudp import new_mavlink, parse_datagram
 from gcs_tools.tlog import TlogWriter
 
@@ -109,19 +109,6 @@ def enum_name(enum: str, value: int) -> str:
 def float32(value: float) -> float:
     """``value`` rounded to IEEE single precision, as PARAM_VALUE carries it."""
     return struct.unpack("<f", struct.pack("<f", value))[0]
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One downloaded mission item; x, y in metres (local frames) or degrees (global)."""
-
-    seq: int
-    frame: int
-    command: int
-    x: float
-    y: float
-    z: float
-    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 def receive_datagrams(sock: socket.socket, stop: threading.Event) -> Iterator[bytes]:
