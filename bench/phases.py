@@ -1,0 +1,168 @@
+"""``python -m bench.phases [SCENARIO] [--duration S]``: where a control step's time goes, inside
+the running SITL.
+
+cProfile slows the hot path several times and its figures are CPU-time guesses per call; this
+wraps a few hot functions of the plant and of every autopilot with wall-clock timers instead and
+runs the scenario with gcs_tools/mission.py as usual (lockstep, Zenoh, telemetry, GCS). Each
+process writes its timers at exit; the table shows, per process kind, the calls and the mean
+wall microseconds per call (autopilots: the mean over them). It is how bench/README.md's
+"second pass" figures were measured. The timers cost about a microsecond a call, so the run is
+a little slower than ``make bench``'s.
+
+Internally the mission's children are started as ``python -m bench.phases --child MODULE ...``,
+which patches the functions and then runs MODULE's ``main``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import collections
+import dataclasses
+import json
+import os
+import runpy
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT_ENV = "BENCH_PHASES_DIR"
+
+_totals: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])  # label: [ns, calls]
+
+
+def _timed(owner: Any, name: str, label: str) -> None:
+    """Replace ``owner.name`` by a wrapper that adds its wall time to ``label``."""
+    func = getattr(owner, name)
+    clock = time.perf_counter_ns
+    entry = _totals[label]
+
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        t0 = clock()
+        try:
+            return func(*args, **kwargs)
+        finally:
+            entry[0] += clock() - t0
+            entry[1] += 1
+
+    setattr(owner, name, wrapper)
+
+
+def _instrument(module: str) -> Callable[[], int]:
+    """Patch the hot functions of ``module`` (autopilot or plant_sim); its ``main``."""
+    from comms import bus, channel, hil
+
+    if module == "autopilot":
+        import autopilot.__main__ as entry
+        from autopilot import formation, vehicle
+
+        for owner, name, label in (
+            (entry, "_serve_plant", "state in -> command out -> rest of the step"),
+            (vehicle.Vehicle, "on_sensors", "  laws and coordination (on_sensors)"),
+            (formation.Formation, "step", "    coordination (Formation.step)"),
+            (channel.FormationChannel, "poll", "      link model (channel.poll)"),
+            (vehicle.Vehicle, "after_command", "  after the command (broadcast, telemetry)"),
+            (bus.FormationBus, "publish", "    Zenoh put"),
+            (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),
+            (hil, "decode_sensors", "  sensor datagram decode"),
+            (hil.Framer, "actuators", "  actuator datagram encode"),
+            (entry.hil, "wait_readable", "waiting (also while held at t = 0)"),
+        ):
+            _timed(owner, name, label)
+    elif module == "plant_sim":
+        import plant_sim.__main__ as entry
+        from plant_sim import server, world
+
+        for owner, name, label in (
+            (server.PlantServer, "_send_state", "send the states"),
+            (world.World, "sensor_samples", "  sensor samples"),
+            (server.PlantServer, "_receive", "wait for and take the answers"),
+            (server.PlantServer, "_take", "  take one answer"),
+            (world.World, "advance", "integrate one step (all vehicles)"),
+        ):
+            _timed(owner, name, label)
+    else:  # nothing to time: run it as python -m would
+        return lambda: runpy.run_module(module, run_name="__main__", alter_sys=True) and 0
+    return entry.main
+
+
+def _dump(module: str) -> None:
+    folder = os.environ.get(OUT_ENV)
+    if folder:
+        path = Path(folder) / f"{module}.{os.getpid()}.json"
+        path.write_text(json.dumps({"module": module, "timers": dict(_totals)}))
+
+
+def child(argv: list[str]) -> int:
+    """``--child MODULE ARGS...``: instrument MODULE and run its main with ARGS."""
+    module, args = argv[0], argv[1:]
+    main = _instrument(module)
+    atexit.register(_dump, module)
+    sys.argv = [module, *args]
+    return main()
+
+
+def table(folder: Path) -> list[str]:
+    """Per process kind: calls per process and mean wall us per call."""
+    by_kind: dict[str, list[dict[str, list[int]]]] = collections.defaultdict(list)
+    for path in sorted(folder.glob("*.json")):
+        data = json.loads(path.read_text())
+        by_kind[data["module"]].append(data["timers"])
+    lines = []
+    for kind, runs in sorted(by_kind.items()):
+        lines.append(f"{kind} ({len(runs)} process{'es' if len(runs) > 1 else ''}):")
+        for label in runs[0]:
+            ns = sum(r[label][0] for r in runs)
+            calls = sum(r[label][1] for r in runs)
+            lines.append(f"  {label:48s} {calls // len(runs):9d} calls  "
+                         f"{ns / max(calls, 1) / 1e3:8.1f} us per call")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--child":
+        return child(argv[1:])
+    ap = argparse.ArgumentParser(prog="python -m bench.phases", description=__doc__.split("\n")[0])
+    ap.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "paper-fig3.4.yaml"))
+    ap.add_argument("--duration", type=float, help="simulated s (default: the scenario's)")
+    args = ap.parse_args(argv)
+
+    from gcs_tools.mission import Launcher, Run, RunOptions
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.duration:
+        sc = dataclasses.replace(sc, duration=args.duration)
+    with tempfile.TemporaryDirectory(prefix="auv-phases-") as tmp:
+        work = Path(tmp)
+        python = work / "python"  # what the launcher runs: this module in child mode
+        python.write_text(
+            "#!/bin/sh\n"
+            f'if [ "$1" = "-m" ]; then shift; exec "{sys.executable}" -m bench.phases --child'
+            ' "$@"; fi\n'
+            f'exec "{sys.executable}" "$@"\n')
+        python.chmod(0o755)
+        timers = work / "timers"
+        timers.mkdir()
+        os.environ[OUT_ENV] = str(timers)
+        os.environ["PYTHONPATH"] = os.pathsep.join(
+            [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
+        run = Run(sc, work / "run", RunOptions(ports="auto", quiet=True, report=False),
+                  Launcher(python=str(python)))
+        code = run.execute()
+        stats = (work / "run" / "plant.log").read_text().partition(" stats ")[2].split("\n")[0]
+        print("\n".join(table(timers)))
+        if stats:
+            s = json.loads(stats)
+            print(f"run: {s['sim_s']:.0f} s simulated in {s['wall_s']:.2f} s wall "
+                  f"({s['realtime_factor']:.1f}x), cycle median {s['cycle_median_us']:.0f} us")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
