@@ -52,7 +52,10 @@ def payload_of(msg: mavlink2.MAVLink_message) -> bytes:
     payload instead of framing it, so the field order is pymavlink's, not retyped here.
     """
     msg._pack = _payload_only  # type: ignore[method-assign]
-    return msg.pack(None)
+    try:
+        return msg.pack(None)
+    finally:
+        del msg._pack  # the object packs normally again (e.g. signed, for another link)
 
 
 def frame_message(msg: mavlink2.MAVLink_message, seq: int, sysid: int, compid: int) -> bytes:

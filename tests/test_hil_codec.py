@@ -238,6 +238,7 @@ def test_mavframe_frames_every_common_message_like_pymavlink() -> None:
             want = msg.pack(mav)
             assert mavframe.frame_message(msg, mav.seq, mav.srcSystem, mav.srcComponent) == \
                 want, cls.__name__
+            assert msg.pack(mav) == want  # still packs through pymavlink afterwards
             checked += 1
     assert checked >= 3 * 200  # the common dialect has ~230 messages
 
