@@ -19,7 +19,8 @@ The plant is MAVLink system 200, component 1; vehicle *j* is system *j*.
 Hot path. pymavlink's generic encoder and parser cost about 10 us and 20-30 us a message
 (object per message, byte-by-byte state machine); these three messages go both ways 100
 times a simulated second per vehicle, so they have a struct-based MAVLink 2 codec here
-(:class:`Framer`, :func:`unframe`), tested byte for byte against pymavlink
+(:class:`Framer`, :func:`unframe`; the framing itself is comms.mavframe's, which the other
+links use too), tested byte for byte against pymavlink
 (tests/test_hil_codec.py). The wire format stays standard MAVLink 2 (the ``common``
 dialect's message ids, field order, CRC_EXTRA and trailing-zero truncation: MAVLink 2
 serialization, https://mavlink.io/en/guide/serialization.html); the layouts and CRC_EXTRA
