@@ -97,6 +97,18 @@ def plant_stats(run_dir: Path) -> dict[str, Any] | None:
     return None
 
 
+def lockstep_figures(stats: dict[str, Any]) -> dict[str, Any]:
+    """The timing figures of a run from the plant's stats line."""
+    wall = stats["wall_s"]
+    return {
+        "wall_s": wall,
+        "realtime_factor": stats["realtime_factor"],
+        "vehicle_steps_per_s": stats["vehicles"] * stats["steps"] / wall if wall > 0 else None,
+        "cycle_median_us": stats["cycle_median_us"],
+        "cycle_p99_us": stats["cycle_p99_us"],
+    }
+
+
 def _monitored(argv: list[str], cwd: Path, log: Path,
                env_extra: dict[str, str] | None = None) -> tuple[int, float, dict[str, Any]]:
     """Run ``argv``, sampling its process tree; (exit status, wall s, per-kind figures)."""
@@ -131,14 +143,9 @@ def sitl_run(scenario: Path, work: Path, extra: list[str] = (),
     stats = plant_stats(out)
     if code != 0 or stats is None:
         return {"error": f"mission.py exited {code}: {tail}"}
-    wall = stats["wall_s"]
     return {
-        "wall_s": wall,
+        **lockstep_figures(stats),
         "total_wall_s": total,
-        "realtime_factor": stats["realtime_factor"],
-        "vehicle_steps_per_s": stats["vehicles"] * stats["steps"] / wall if wall > 0 else None,
-        "cycle_median_us": stats["cycle_median_us"],
-        "cycle_p99_us": stats["cycle_p99_us"],
         "missed_fraction": stats["missed_fraction"],
         "lateness_median_us": stats["lateness_median_us"],
         "lateness_p99_us": stats["lateness_p99_us"],
@@ -173,14 +180,7 @@ def transport_run(scenario: Path, work: Path, extra: list[str] = ()) -> dict[str
     stats = plant_stats(work)
     if code != 0 or stats is None:
         return {"error": f"plant exited {code}: {(work / 'plant.log').read_text()[-600:]}"}
-    wall = stats["wall_s"]
-    return {
-        "wall_s": wall,
-        "realtime_factor": stats["realtime_factor"],
-        "vehicle_steps_per_s": stats["vehicles"] * stats["steps"] / wall if wall > 0 else None,
-        "cycle_median_us": stats["cycle_median_us"],
-        "cycle_p99_us": stats["cycle_p99_us"],
-    }
+    return lockstep_figures(stats)
 
 
 def inprocess_run(scenario: Path, work: Path) -> dict[str, Any]:
