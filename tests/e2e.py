@@ -40,6 +40,16 @@ def _logs(out: Path) -> str:
     return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(out.glob("*.log")))
 
 
+def autopilot_pid(proc: subprocess.Popen, sysid: int, scenario_name: str) -> int:
+    """The pid of vehicle ``sysid``'s autopilot started by the mission.py process ``proc``
+    (its fleet is ``<scenario name>-<mission.py pid>``)."""
+    pids = subprocess.run(
+        ["pgrep", "-f", f"autopilot --sysid {sysid} .*--fleet {scenario_name}-{proc.pid}"],
+        capture_output=True, text=True).stdout.split()
+    assert len(pids) == 1, pids
+    return int(pids[0])
+
+
 def finish_mission(proc: subprocess.Popen, out: Path, timeout: float = 600.0
                    ) -> tuple[Path, Scenario, dict[int, Track]]:
     """Wait for mission.py; on failure raise with its output and every process log."""

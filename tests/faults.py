@@ -334,3 +334,16 @@ def tlog_messages(path: Path, types: set[str]) -> Iterator[Any]:
     m = mavutil.mavlink_connection(str(path))
     while (msg := m.recv_match(type=list(types))) is not None:
         yield msg
+
+
+def arm_when_ready(link: Any) -> bool:
+    """Arm through a gcs_tools.client.VehicleLink: True once armed, False while the vehicle
+    still refuses with TEMPORARILY_REJECTED (no navigation data yet); any other refusal fails."""
+    from gcs_tools.client import CommandError
+
+    try:
+        link.arm()
+        return True
+    except CommandError as e:
+        assert e.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, e
+        return False

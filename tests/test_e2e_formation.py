@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import time
 
 import numpy as np
 import pytest
-from e2e import SCENARIOS, finish_mission, run_mission, start_mission
+from e2e import SCENARIOS, autopilot_pid, finish_mission, run_mission, start_mission
 
 from gcs_tools.analysis import along_speed, formation_error, formation_speed
 
@@ -137,10 +136,8 @@ def test_killed_vehicle_others_keep_lines_and_speed(tmp_path):
             time.sleep(0.05)
         else:
             pytest.fail("vehicle 3 never reached t=60 s")
-        pids = subprocess.run(["pgrep", "-f", f"autopilot --sysid 3 .*--fleet kill-{proc.pid}"],
-                              capture_output=True, text=True).stdout.split()
-        assert len(pids) == 1, pids
-        os.kill(int(pids[0]), signal.SIGKILL)
+        pid = autopilot_pid(proc, 3, "kill")
+        os.kill(pid, signal.SIGKILL)
         out, sc, tracks = finish_mission(proc, out)
     finally:
         if proc.poll() is None:

@@ -14,7 +14,16 @@ from __future__ import annotations
 import signal
 import time
 
-from faults import M, Procs, autopilot_argv, free_port, plant_argv, wait_for, write_yaml
+from faults import (
+    M,
+    Procs,
+    arm_when_ready,
+    autopilot_argv,
+    free_port,
+    plant_argv,
+    wait_for,
+    write_yaml,
+)
 
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
 from gcs_tools.client import CommandError, VehicleLink
@@ -64,7 +73,7 @@ def test_gcs_loss_continues_the_mission_and_plant_loss_disarms(tmp_path):
             for j, link in links.items():
                 link.upload_mission(PATH)
                 link.set_param("FORM_DY", -10.0 if j == 1 else 10.0)
-                assert wait_for(lambda link=link: _arm(link), 10.0, 0.1)
+                assert wait_for(lambda link=link: arm_when_ready(link), 10.0, 0.1)
             for link in links.values():
                 link.start_mission()
             before = {j: _position(link) for j, link in links.items()}
@@ -118,12 +127,3 @@ def test_gcs_loss_continues_the_mission_and_plant_loss_disarms(tmp_path):
             assert procs.stop(f"autopilot-{j}") == 0  # nothing hangs
             assert time.monotonic() - t0 < 3.0
             assert "Traceback" not in procs.log(f"autopilot-{j}")
-
-
-def _arm(link: VehicleLink) -> bool:
-    try:
-        link.arm()
-        return True
-    except CommandError as e:
-        assert e.result == M.MAV_RESULT_TEMPORARILY_REJECTED, e
-        return False

@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import time
 
 import numpy as np
 import pytest
-from e2e import finish_mission, run_mission, start_mission
+from e2e import autopilot_pid, finish_mission, run_mission, start_mission
 from faults import tlog_messages, wait_for
 
 from gcs_tools.analysis import along_speed, formation_error
@@ -53,12 +52,10 @@ def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path)
         assert wait_for(lambda: log.exists() and "armed and started" in log.read_text(), 60.0,
                         0.2), "the mission did not start"
         time.sleep(1.0)
-        pids = subprocess.run(["pgrep", "-f", f"autopilot --sysid 2 .*--fleet restart-{proc.pid}"],
-                              capture_output=True, text=True).stdout.split()
-        assert len(pids) == 1, pids
-        os.kill(int(pids[0]), signal.SIGSTOP)  # hangs: the plant drops it after DEAD_AFTER
+        pid = autopilot_pid(proc, 2, "restart")
+        os.kill(pid, signal.SIGSTOP)  # hangs: the plant drops it after DEAD_AFTER
         time.sleep(3.0)
-        os.kill(int(pids[0]), signal.SIGKILL)
+        os.kill(pid, signal.SIGKILL)
         out, sc, tracks = finish_mission(proc, out)
     finally:
         if proc.poll() is None:

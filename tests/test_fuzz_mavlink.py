@@ -24,6 +24,7 @@ from faults import (
     M,
     Procs,
     RawGcs,
+    arm_when_ready,
     autopilot_argv,
     free_port,
     item_int,
@@ -37,7 +38,7 @@ from mavfuzz import blast, gcs_corpus, plant_corpus
 
 from comms.mavudp import new_mavlink, parse_datagram
 from gcs_tools.analysis import load_tracks
-from gcs_tools.client import CommandError, VehicleLink
+from gcs_tools.client import VehicleLink
 from gcs_tools.tlog import TlogWriter
 from plant_sim.scenario import load_scenario
 
@@ -62,7 +63,7 @@ def test_fuzz_at_the_gcs_and_plant_ports_during_a_run(tmp_path):
         with TlogWriter(tlog_path) as tlog, VehicleLink(1, "127.0.0.1", gcs_port, tlog) as link:
             link.wait_heartbeat(15.0)
             link.upload_mission(PATH)
-            assert wait_for(lambda: _armed(link), 10.0, 0.1), procs.log("autopilot")
+            assert wait_for(lambda: arm_when_ready(link), 10.0, 0.1), procs.log("autopilot")
             link.start_mission()
             targets = [(gcs_corpus(11), ("127.0.0.1", gcs_port)),
                        (plant_corpus(12), ("127.0.0.1", plant_port))]
@@ -124,13 +125,6 @@ def test_fuzz_at_the_gcs_and_plant_ports_during_a_run(tmp_path):
           f"reads answered; GCS link: {bad.split(': ', 1)[1]}; plant {stats.split('stats ', 1)[1]}")
 
 
-def _armed(link: VehicleLink) -> bool:
-    try:
-        link.arm()
-        return True
-    except CommandError as e:
-        assert e.result == M.MAV_RESULT_TEMPORARILY_REJECTED, e
-        return False
 
 
 def _odometry(mav, t_us: int, pos, quat, vel, rates, force) -> bytes:
