@@ -31,6 +31,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT_ENV = "BENCH_PHASES_DIR"
+CLOCK_ENV = "BENCH_PHASES_CLOCK"  # "cpu": thread CPU time instead of wall time
 
 _totals: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])  # label: [ns, calls]
 
@@ -38,7 +39,7 @@ _totals: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])  # label
 def _timed(owner: Any, name: str, label: str) -> None:
     """Replace ``owner.name`` by a wrapper that adds its wall time to ``label``."""
     func = getattr(owner, name)
-    clock = time.perf_counter_ns
+    clock = time.thread_time_ns if os.environ.get(CLOCK_ENV) == "cpu" else time.perf_counter_ns
     entry = _totals[label]
 
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -68,6 +69,8 @@ def _instrument(module: str) -> Callable[[], int]:
             (vehicle.Vehicle, "after_command", "  after the command (broadcast, telemetry)"),
             (bus.FormationBus, "publish", "    Zenoh put"),
             (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),
+            (vehicle.Vehicle, "_stream", "      _stream"),
+            (vehicle, "_broadcast_batch", "      batch+send"),
             (hil, "decode_sensors", "  sensor datagram decode"),
             (hil.Framer, "actuators", "  actuator datagram encode"),
             (entry.hil, "wait_readable", "waiting (also while held at t = 0)"),
@@ -130,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.phases", description=__doc__.split("\n")[0])
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "paper-fig3.4.yaml"))
     ap.add_argument("--duration", type=float, help="simulated s (default: the scenario's)")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time the thread's CPU time, not wall time: what a call costs, without "
+                    "the time other processes ran meanwhile (each timer costs ~1 us more)")
     args = ap.parse_args(argv)
 
     from gcs_tools.mission import Launcher, Run, RunOptions
@@ -150,12 +156,14 @@ def main(argv: list[str] | None = None) -> int:
         timers = work / "timers"
         timers.mkdir()
         os.environ[OUT_ENV] = str(timers)
+        os.environ[CLOCK_ENV] = "cpu" if args.cpu else "wall"
         os.environ["PYTHONPATH"] = os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
         run = Run(sc, work / "run", RunOptions(ports="auto", quiet=True, report=False),
                   Launcher(python=str(python)))
         code = run.execute()
         stats = (work / "run" / "plant.log").read_text().partition(" stats ")[2].split("\n")[0]
+        print(f"mean {'CPU' if args.cpu else 'wall'} time per call:")
         print("\n".join(table(timers)))
         if stats:
             s = json.loads(stats)

@@ -47,6 +47,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.geodesy import Origin as GeoOrigin
 from comms.config import ConfigError
 from comms.mavudp import load_signing_key
+from gcs_tools import placement
 from gcs_tools.client import (
     LOCAL_INT_SCALE,
     CommandError,
@@ -114,6 +115,7 @@ class RunOptions:
     tty: bool | None = None  # redraw the status line in place (None: if the stream is a TTY)
     report: bool = True  # write telemetry.csv, summary.json and the plots
     loss_timeout: float = LOSS_TIMEOUT  # --no-spawn: silence after which a vehicle is lost
+    pin: bool = True  # pin the processes to CPUs (gcs_tools.placement); --no-pin
 
 
 class RunFailed(RuntimeError):
@@ -253,6 +255,8 @@ class Run:
         self.lost_ids: set[int] = set()
         self.lost_at: dict[int, float] = {}  # wall time each lost vehicle was found lost
         self.restarts: dict[int, int] = {}  # --on-loss restart: restarts per vehicle
+        self.placement: placement.Placement | None = None  # CPUs of the processes, if pinned
+        self._own_cpus: frozenset[int] | None = None  # this process's CPUs before pinning
         self.key = (load_signing_key(options.signing_key)
                     if options.signing_key is not None else None)
         self.state = LiveState(scenario.ids)
@@ -308,17 +312,41 @@ class Run:
         self.say(f"run {self.scenario.name} -> {self.out_dir} ({mode})")
 
     def start_processes(self, procs: ProcessGroup) -> None:
+        if self.options.pin:
+            self.placement = placement.plan(placement.available_cpus(), self.scenario.ids)
+        if self.placement is not None:
+            self._own_cpus = frozenset(os.sched_getaffinity(0))
+            self._pin(os.getpid(), self.placement.gcs, "ground station")
         argv = self.launcher.plant(self.scenario_file, self.ports, self.options)
         log.info("start plant: %s", " ".join(argv))
         self.plant = procs.start("plant", argv)
+        if self.placement is not None:
+            self._pin(self.plant.pid, self.placement.plant, "plant")
         for j in self.scenario.ids:
             argv = self.launcher.autopilot(
                 j, self.scenario_file, self.ports, self.fleet, self.options,
                 self.scenario.nominal,
             )
             log.info("start autopilot %d: %s", j, " ".join(argv))
-            procs.start(f"autopilot-{j}", argv)
+            self._pin_autopilot(procs.start(f"autopilot-{j}", argv), j)
         self.say(f"started plant and {len(self.scenario.ids)} autopilot(s)")
+
+    def _pin_autopilot(self, proc: ManagedProcess, sysid: int) -> None:
+        if self.placement is not None:
+            self._pin(proc.pid, self.placement.autopilots[sysid], proc.name)
+
+    def _unpin_self(self) -> None:
+        """This process's CPUs as before the run (a caller, e.g. a test runner, goes on)."""
+        if self._own_cpus is not None:
+            placement.pin(os.getpid(), self._own_cpus)
+            self._own_cpus = None
+
+    def _pin(self, pid: int, cpus: frozenset[int], what: str) -> None:
+        problem = placement.pin(pid, cpus)
+        if problem is None:
+            log.info("%s pinned to CPU %s", what, ",".join(map(str, sorted(cpus))))
+        else:  # only slower: say so in the log and go on
+            log.warning("could not pin %s to CPU %s: %s", what, sorted(cpus), problem)
 
     def connect(self, procs: ProcessGroup, tlog: TlogWriter) -> None:
         for j in self.scenario.ids:
@@ -426,7 +454,7 @@ class Run:
             return
         self.restarts[sysid] = n
         log_name = f"{proc.name}.restart-{n}.log"
-        procs.start(proc.name, proc.argv, log_name=log_name)
+        self._pin_autopilot(procs.start(proc.name, proc.argv, log_name=log_name), sysid)
         self.say(f"restarting {proc.name} ({n} of {MAX_RESTARTS}; log {log_name})")
 
     def _check_rejoined(self, procs: ProcessGroup) -> None:
@@ -556,6 +584,7 @@ class Run:
                 finally:
                     self._close_links()
                     procs.stop_all()
+                    self._unpin_self()
             return self._report(code, status, time.monotonic() - t0)
         finally:
             self._close_log()
@@ -768,6 +797,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "by wall-clock timing a known length in simulated time); default: as fast as possible",
     )
     ap.add_argument("--duration", type=positive_float, help="override the scenario's duration, s")
+    ap.add_argument("--no-pin", action="store_true",
+                    help="do not pin the plant, the autopilots and this script to CPUs (by "
+                    "default each gets its CPUs, gcs_tools/placement.py: about a fifth faster "
+                    "on 2 cores); use it when other work shares the machine (the sweep does for "
+                    "parallel runs)")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     ap.add_argument("--quiet", action="store_true", help="no progress or summary, errors only")
     ap.add_argument("--json", action="store_true",
@@ -858,6 +892,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         realtime=args.realtime,
         speed=args.speed,
         max_speed=args.max_speed,
+        pin=not args.no_pin,
         duration=args.duration,
         quiet=args.quiet,
         log_level=args.log_level,

@@ -9,9 +9,11 @@ Zenoh peers on TCP 7447+j-1.  Tests and parallel runs on one machine use
 
 from __future__ import annotations
 
+import random
 import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 LOOPBACK = "127.0.0.1"
@@ -37,29 +39,53 @@ def zenoh_port(sysid: int) -> int:
     return ZENOH_PORT_BASE + sysid - 1
 
 
+EPHEMERAL_RANGE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+LOWEST_PORT = 20000  # above the contract's fixed ports and most registered services
+
+
+def ephemeral_range() -> tuple[int, int]:
+    """The ports the kernel hands out for ``bind(0)`` and outgoing connections."""
+    try:
+        lo, hi = (int(x) for x in EPHEMERAL_RANGE.read_text().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999  # Linux's default
+
+
 class PortAllocator:
     """Hands out free loopback ports, never the same one twice.
 
-    A port is found by binding port 0 and reading the port the OS chose.  The
-    socket is closed again before the child process binds it, so the OS could in
-    principle hand the same number to the next ``bind(0)``; the ``issued`` set
-    rules that out within one run (one allocator), where several ports are taken
-    before any child has bound its own.
+    A port is drawn at random below the kernel's ephemeral range (``ephemeral_range``) and
+    kept if it binds. The socket is closed again before the child process binds it, so
+    something else could take the port in between; drawing outside the ephemeral range rules
+    out the usual culprit, the ephemeral ports the run's own processes (and every other
+    program) get for their client sockets and Zenoh connections: with ports from ``bind(0)``
+    a 30-vehicle run lost one of its 90 ports in 1 of 7 starts here (issue 5). The ``issued``
+    set rules out handing a port out twice within one run (one allocator). Where the
+    ephemeral range leaves no room below it, ports come from ``bind(0)``.
     """
 
-    def __init__(self, host: str = LOOPBACK, attempts: int = 50) -> None:
+    def __init__(self, host: str = LOOPBACK, attempts: int = 50,
+                 rng: random.Random | None = None) -> None:
         self.host = host
         self.attempts = attempts
         self.issued: set[int] = set()
+        self.rng = rng or random.Random()
+        self.lo, self.hi = LOWEST_PORT, ephemeral_range()[0] - 1
+
+    def _candidate(self, kind: int) -> int:
+        if self.hi - self.lo >= 1000:
+            return self.rng.randint(self.lo, self.hi)
+        with socket.socket(socket.AF_INET, kind) as sock:
+            sock.bind((self.host, 0))
+            return sock.getsockname()[1]
 
     def _free(self, kinds: Iterable[int]) -> int:
         kinds = tuple(kinds)
         for _ in range(self.attempts):
-            with socket.socket(socket.AF_INET, kinds[0]) as first:
-                first.bind((self.host, 0))
-                port = first.getsockname()[1]
-                if port in self.issued or not all(self._bindable(kind, port) for kind in kinds[1:]):
-                    continue
+            port = self._candidate(kinds[0])
+            if port in self.issued or not all(self._bindable(kind, port) for kind in kinds):
+                continue
             self.issued.add(port)
             return port
         raise OSError(f"no free port on {self.host} after {self.attempts} attempts")

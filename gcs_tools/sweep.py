@@ -4,11 +4,11 @@ Every combination of the ``--set`` values (a Cartesian product; a single value j
 the key), times ``--seeds`` seeds, is one run of ``gcs_tools/mission.py`` with ``--ports
 auto`` and its own scenario name (so its own Zenoh fleet name): runs never share a port or a
 Zenoh key space, and ``--jobs`` of them go at once (then without the plant's busy wait,
-``SITL_SPIN_US=0``, which would take the CPU the other runs need). A key is a dotted path into
-the scenario YAML, e.g. ``comms.loss.p``, ``comms.latency``, ``speed``, ``controller.k_u``; a
-list item by its index (``vehicles.0.start.u``). Setting a ``comms.loss`` field other than
-``model`` while the loss model is ``none`` switches it to ``bernoulli``. Seed k (1..N) sets
-``comms.seed`` and ``sensors.seed``.
+``SITL_SPIN_US=0``, which would take the CPU the other runs need, and unpinned, ``--no-pin``). A
+key is a dotted path into the scenario YAML, e.g. ``comms.loss.p``, ``comms.latency``,
+``speed``, ``controller.k_u``; a list item by its index (``vehicles.0.start.u``). Setting a
+``comms.loss`` field other than ``model`` while the loss model is ``none`` switches it to
+``bernoulli``. Seed k (1..N) sets ``comms.seed`` and ``sensors.seed``.
 
 Output in ``--out DIR``: ``runs/<tag>/`` (each run's folder, as mission.py writes it),
 ``sweep.csv`` (one row per run: the swept values, the seed, the exit status and the figures
@@ -172,10 +172,12 @@ def execute(spec: RunSpec, out_dir: Path, extra: Sequence[str], window: float,
             python: str = sys.executable, parallel: bool = False) -> dict[str, Any]:
     """Run one spec with mission.py; its CSV row. ``parallel``: other runs share the machine,
     so no process busy-waits (comms.hil.wait_readable: a spinning plant takes the CPU the
-    other runs need)."""
+    other runs need) and none is pinned to a CPU (gcs_tools.placement: every run would pin
+    its plant to the same one)."""
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     if parallel:
         env.setdefault(SPIN_ENV, "0")
+        extra = [*extra, "--no-pin"]
     run_dir = out_dir / "runs" / spec.tag
     run_dir.mkdir(parents=True, exist_ok=True)
     src = run_dir.parent / f"{spec.tag}.yaml"

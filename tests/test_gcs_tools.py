@@ -15,6 +15,7 @@ import io
 import json
 import math
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -29,6 +30,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from gcs_tools import placement, ports
 from gcs_tools.client import (
     GCS_COMPID,
     GCS_SYSID,
@@ -255,6 +257,48 @@ def test_port_allocator_never_repeats_and_ports_are_free() -> None:
     for p in ports[:5]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", p))  # raises if not free
+
+
+def _bind_below_ephemeral(start: int) -> socket.socket:
+    """A UDP socket bound to the first free port from ``start`` that the allocator may draw."""
+    for port in range(start, ports.ephemeral_range()[0]):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(("127.0.0.1", port))
+            return sock
+        except OSError:
+            sock.close()
+    raise AssertionError("no free port below the ephemeral range")
+
+
+def test_port_allocator_draws_below_the_ephemeral_range() -> None:
+    """Ports the kernel may hand to any client socket (bind(0), connect) meanwhile are never
+    drawn, and a drawn port that something holds already is skipped."""
+    lo, _ = ports.ephemeral_range()
+    got = [PortAllocator().udp_tcp() for _ in range(20)]
+    assert all(ports.LOWEST_PORT <= p < lo for p in got)
+    with _bind_below_ephemeral(ports.LOWEST_PORT) as taken:
+        busy = taken.getsockname()[1]
+        with _bind_below_ephemeral(busy + 1) as probe:
+            free = probe.getsockname()[1]
+        alloc = PortAllocator(rng=_Scripted([busy, free]))
+        assert alloc.udp() == free
+
+
+def test_port_allocator_without_room_below_the_ephemeral_range(monkeypatch) -> None:
+    monkeypatch.setattr(ports, "ephemeral_range", lambda: (ports.LOWEST_PORT + 10, 65000))
+    alloc = PortAllocator()
+    got = [alloc.udp() for _ in range(5)]
+    assert len(set(got)) == 5 and all(1024 <= p <= 65535 for p in got)
+
+
+class _Scripted(random.Random):
+    def __init__(self, values: list[int]) -> None:
+        super().__init__()
+        self.values = values
+
+    def randint(self, a: int, b: int) -> int:
+        return self.values.pop(0)
 
 
 def test_plan_ports_contract_and_auto() -> None:
@@ -624,8 +668,10 @@ def test_run_completes_with_stand_ins(
 ) -> None:
     """The whole runner on stand-ins: every output of the run folder, progress lines (no
     TTY here) and the text summary at the end."""
+    own_cpus = os.sched_getaffinity(0)
     run = _run(tmp_path, FakeLauncher(tmp_path / "flags"), quiet=False, report=True)
     assert run.execute() == EXIT_OK
+    assert os.sched_getaffinity(0) == own_cpus  # the runner unpins itself after the run
     out = tmp_path / "run"
     assert load_scenario(out / "scenario.yaml") == run.scenario
     for name in ("plant.log", "autopilot-1.log", "autopilot-2.log", "mission.log",
@@ -644,6 +690,10 @@ def test_run_completes_with_stand_ins(
     assert state["mission"] == [[0.0, 0.0, 50.0], [3000.0, 0.0, 50.0]]
     assert state["params"]["FORM_DY"] == 10.0 and state["params"]["FORM_G_2"] == 4.0
     assert state["armed"] is True
+    plan = placement.plan(sorted(own_cpus), [1, 2])
+    for j in (1, 2):  # each vehicle's process ran on the CPUs gcs_tools.placement gave it
+        cpus = json.loads((tmp_path / "flags" / f"state-{j}.json").read_text())["cpus"]
+        assert cpus == (sorted(plan.autopilots[j]) if plan else sorted(own_cpus))
     tlog = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
     senders = set()
     while (m := tlog.recv_match(type="ATTITUDE")) is not None:
@@ -995,6 +1045,7 @@ def _fake_autopilot(flags: Path, sysid: int, port: int, die_after: float, refuse
             "mission": [[m.x / 1e4, m.y / 1e4, m.z] for m in vehicle.mission],
             "params": vehicle.params,
             "armed": vehicle.armed,
+            "cpus": sorted(os.sched_getaffinity(0)),
         }
         (flags / f"state-{sysid}.json").write_text(json.dumps(state))
         if die_after < 0:

@@ -60,7 +60,7 @@ def test_invalid_combination_starts_nothing(tmp_path):
 @pytest.mark.e2e
 def test_two_tiny_runs_in_parallel(tmp_path):
     """Two 6 s runs of the paper scenario at once (loss 0 and 0.5): one CSV row each, the
-    loss shows in the figures, and the plot is written."""
+    loss shows in the figures, the plot is written, and no run pinned its processes."""
     out = tmp_path / "sweep"
     proc = subprocess.run(
         [sys.executable, "-m", "gcs_tools.sweep", str(ROOT / "scenarios" / "paper-fig3.4.yaml"),
@@ -75,6 +75,8 @@ def test_two_tiny_runs_in_parallel(tmp_path):
         assert float(r["final_cross_track_m"]) > 0.0  # the vehicles start 20-35 m off
         assert float(r["formation_speed_m_s"]) > 0.0
         assert (out / "runs" / r["run"] / "telemetry.tlog").stat().st_size > 0
+        # Parallel runs are not pinned to CPUs (each would pin its plant to the same one).
+        assert "pinned to CPU" not in (out / "runs" / r["run"] / "mission.log").read_text()
     if rows[0]["loss_ratio"]:  # summary.json figures (gcs_tools.report), when written
         assert float(rows[0]["loss_ratio"]) == 0.0
         assert 0.3 < float(rows[1]["loss_ratio"]) < 0.7

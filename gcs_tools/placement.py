@@ -1,0 +1,74 @@
+"""Which CPUs each process of a run may use (issue 5: a third faster on the 2-core bench machine).
+
+Left to itself, Linux moves the plant and the autopilots between CPUs every few cycles, and
+each move starts a process on a CPU whose caches hold another process's data; on 2 vCPUs that
+cost the paper mission a fifth of its speed. Pinned, each process keeps its CPU, and the
+lockstep cycle is laid out so that both CPUs work from the moment the plant sends the states:
+
+- the plant gets the first CPU, and counts as one autopilot's load there;
+- the autopilots go, in sysid order (the order the plant sends their states), each to the CPU
+  with the least load so far, a CPU without the plant first on a tie: the first-served
+  vehicles run on the other CPUs while the plant is still sending, the last ones share the
+  plant's CPU, which is free once the plant has sent;
+- the ground station may use every CPU but the plant's (it wakes often, for little).
+
+Measured with `gcs_tools/mission.py scenarios/paper-fig3.4.yaml --ports auto`, 2 vCPUs, two
+runs each: unpinned 30.0-32.0x; this layout (plant + AP 3 | AP 1, AP 2, GCS) 37.7-37.9x; the
+plant alone on one CPU with the three autopilots on the other 25.8-29.8x.
+
+Pinning is for a machine that runs one SITL: ``gcs_tools.sweep`` turns it off for parallel
+runs (``mission.py --no-pin``), which the scheduler then spreads over the CPUs.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Placement:
+    """CPU sets: the plant's, each autopilot's (by sysid) and the ground station's."""
+
+    plant: frozenset[int]
+    autopilots: dict[int, frozenset[int]]
+    gcs: frozenset[int]
+
+
+def plan(cpus: Sequence[int], sysids: Sequence[int]) -> Placement | None:
+    """The layout described in the module docstring, or None on one CPU (nothing to place)."""
+    cpus = sorted(set(cpus))
+    if len(cpus) < 2:
+        return None
+    plant_cpu = cpus[0]
+    load = {c: 0 for c in cpus}
+    load[plant_cpu] = 1
+    autopilots = {}
+    for j in sysids:
+        # min() keeps the first of equal loads: the plant's CPU is first in the list, so put
+        # it last for the tie rule.
+        c = min(cpus[1:] + [plant_cpu], key=lambda c: load[c])
+        load[c] += 1
+        autopilots[j] = frozenset((c,))
+    return Placement(frozenset((plant_cpu,)), autopilots, frozenset(cpus[1:]))
+
+
+def available_cpus() -> list[int]:
+    """The CPUs this process may run on (a container or taskset may allow fewer than all)."""
+    return sorted(os.sched_getaffinity(0))
+
+
+def pin(pid: int, cpus: frozenset[int]) -> str | None:
+    """Restrict every thread of process ``pid`` to ``cpus``; why not, or None. Threads the
+    process starts later inherit the set from the thread that starts them."""
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        tids = [pid]
+    try:
+        for tid in tids:
+            os.sched_setaffinity(tid, cpus)
+    except OSError as e:  # e.g. a thread that just ended, or a process already gone
+        return str(e)
+    return None
