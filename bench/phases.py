@@ -69,8 +69,8 @@ def _instrument(module: str) -> Callable[[], int]:
             (vehicle.Vehicle, "after_command", "  after the command (broadcast, telemetry)"),
             (bus.FormationBus, "publish", "    Zenoh put"),
             (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),
-            (vehicle.Vehicle, "_stream", "      _stream"),
-            (vehicle, "_broadcast_batch", "      batch+send"),
+            (vehicle.Vehicle, "_stream", "      build the messages"),
+            (vehicle, "_broadcast_batch", "      frame and send them"),
             (hil, "decode_sensors", "  sensor datagram decode"),
             (hil.Framer, "actuators", "  actuator datagram encode"),
             (entry.hil, "wait_readable", "waiting (also while held at t = 0)"),
@@ -88,6 +88,18 @@ def _instrument(module: str) -> Callable[[], int]:
             (world.World, "advance", "integrate one step (all vehicles)"),
         ):
             _timed(owner, name, label)
+    elif module == "gcs":  # this process: the ground station of bench.phases' run
+        from gcs_tools import client, progress, tlog
+
+        for owner, name, label in (
+            (client.VehicleLink, "_receive_loop", "receive threads, all told"),
+            (client, "parse_datagram", "  decode one datagram"),
+            (client.VehicleLink, "_dispatch", "  dispatch one message"),
+            (tlog.TlogWriter, "write", "    tlog write"),
+            (progress.LiveState, "on_message", "    live state (progress line)"),
+        ):
+            _timed(owner, name, label)
+        return lambda: 0
     else:  # nothing to time: run it as python -m would
         return lambda: runpy.run_module(module, run_name="__main__", alter_sys=True) and 0
     return entry.main
@@ -159,9 +171,12 @@ def main(argv: list[str] | None = None) -> int:
         os.environ[CLOCK_ENV] = "cpu" if args.cpu else "wall"
         os.environ["PYTHONPATH"] = os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
+        _instrument("gcs")
         run = Run(sc, work / "run", RunOptions(ports="auto", quiet=True, report=False),
                   Launcher(python=str(python)))
         code = run.execute()
+        os.environ[OUT_ENV] = str(timers)
+        _dump("gcs")
         stats = (work / "run" / "plant.log").read_text().partition(" stats ")[2].split("\n")[0]
         print(f"mean {'CPU' if args.cpu else 'wall'} time per call:")
         print("\n".join(table(timers)))

@@ -37,12 +37,17 @@ select). A waiter may therefore first poll for up to ``spin`` s, yielding the CP
 (``sched_yield``: a runnable process on the same CPU goes first), then block; callers spin only
 while answers are expected within that budget (lockstep), never in real-time mode.
 
-Defaults (issue 5, paper mission, runs interleaved on the project's machine, medians of 3): the
-plant spins up to ``PLANT_SPIN`` = 1 ms while it waits for the answers, and only while last
-cycle's answers came within that budget (so not with more autopilots than CPUs can answer in
-time); the autopilots do not spin (``AUTOPILOT_SPIN`` = 0). No spinning: 22.4x real time;
-plant only: 23.7x; everything at 1 ms: 24.1x, at 0.5 ms: 25.1x, but with four spinners the
-autopilots burn 20-40 % more CPU, which parallel runs on the same machine pay for.
+Defaults (issue 5, measured on the project's 2-vCPU machine): the plant spins up to
+``PLANT_SPIN`` = 1 ms while it waits for the answers, the autopilots up to ``AUTOPILOT_SPIN`` =
+0.5 ms for the next sample, each only while the last wait ended within its budget (so not in
+real time, nor with more autopilots than the CPUs can answer in time). Unpinned (``mission.py
+--no-pin``), paper mission, session-2 code, medians of 3: no spinning 22.4x real time; plant
+only 23.7x; every process 0.5 ms 25.1x. Pinned (gcs_tools.placement, the default), two runs
+each: plant only 36.7-37.4x, plant and autopilots (0.5 ms) 40.3-40.5x; 5, 6 and 10 vehicles
+(60 s) 21.3 / 16.4-16.8 / 9.3-9.4x without the autopilots spinning and 21.4-21.5 / 16.3-16.8 /
+9.6-9.7x with them (their samples come more than 0.5 ms apart there, so they hardly spin); a
+1 ms autopilot budget cost 10 vehicles 10 % (8.4-8.9x against 9.7-10.0x), as it made them
+spin while the others needed the CPU.
 ``SITL_SPIN_US`` in the environment sets one budget (microseconds) for every process; 0 turns
 spinning off (gcs_tools.sweep does so when it runs several missions at once).
 """
@@ -69,7 +74,7 @@ AUTOPILOT_COMPID = 1
 ARMED_AUTO = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED | mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
 SPIN_ENV = "SITL_SPIN_US"
 PLANT_SPIN = 1e-3  # s of yielding busy wait before blocking, by default (module docstring)
-AUTOPILOT_SPIN = 0.0
+AUTOPILOT_SPIN = 0.5e-3
 _IMU_FIELDS = 0b111111  # xacc..zgyro updated
 
 
