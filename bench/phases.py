@@ -1,13 +1,15 @@
-"""``python -m bench.phases [SCENARIO] [--duration S]``: where a control step's time goes, inside
-the running SITL.
+"""``python -m bench.phases [SCENARIO] [--duration S] [--cpu]``: where a control step's time
+goes, inside the running SITL.
 
 cProfile slows the hot path several times and its figures are CPU-time guesses per call; this
-wraps a few hot functions of the plant and of every autopilot with wall-clock timers instead and
-runs the scenario with gcs_tools/mission.py as usual (lockstep, Zenoh, telemetry, GCS). Each
-process writes its timers at exit; the table shows, per process kind, the calls and the mean
-wall microseconds per call (autopilots: the mean over them). It is how bench/README.md's
-"second pass" figures were measured. The timers cost about a microsecond a call, so the run is
-a little slower than ``make bench``'s.
+wraps a few hot functions of the plant, of every autopilot and of the ground station's receive
+path with timers instead and runs the scenario with gcs_tools/mission.py as usual (lockstep,
+Zenoh, telemetry, pinned CPUs). Each process writes its timers at exit; the table shows, per
+process kind, the calls and the mean microseconds per call (autopilots: the mean over them).
+By default the timers read wall time (what the lockstep waits for, including the time other
+processes ran meanwhile); with ``--cpu`` the calling thread's CPU time (what the call itself
+costs). It is how bench/README.md's in-SITL figures were measured. The timers cost about a
+microsecond a call, so the run is a little slower than ``make bench``'s.
 
 Internally the mission's children are started as ``python -m bench.phases --child MODULE ...``,
 which patches the functions and then runs MODULE's ``main``.

@@ -41,6 +41,7 @@ HOLD_RESEND = 0.05  # wall s between re-sends of the t=0 state while held
 ORIGIN_RESEND = 1.0  # wall s between GPS_GLOBAL_ORIGIN messages while held
 LOCKSTEP_RESEND = 0.2  # wall s of silence before the current state is sent again
 DEAD_AFTER = 2.0  # wall s without an answer before a vehicle leaves the lockstep
+PACE_SLACK = 0.02  # wall s --max-speed may fall behind its pace and make up (oversleeping)
 MAX_DATAGRAMS_PER_SOCKET = 64  # per _receive call: a flood on one port cannot stall the others
 _MAX_DATAGRAM = 65535
 
@@ -285,8 +286,10 @@ class PlantServer:
                 ahead = paced_until - time.monotonic()
                 if ahead > 0.0:
                     time.sleep(ahead)
-                else:  # behind (a stall, a slow machine): no burst to catch up
+                elif ahead < -PACE_SLACK:  # a stall, a slow machine: no burst to catch up
                     paced_until -= ahead
+                # else a little behind: a sleep overslept (by ~60 us here, a tenth of a
+                # step at 20x); the next steps make it up by not sleeping.
 
     def _run_realtime(self) -> None:
         n_steps = int(math.ceil(self.duration * 1e6 / self.dt_us - 1e-9))

@@ -111,16 +111,19 @@ def test_paced_lockstep_never_runs_faster_than_max_speed(tmp_path):
 
 
 def test_phase_timers_report_every_process_kind(capsys):
-    """python -m bench.phases: the real mission with timers in its children; every timer of
-    both kinds counted calls (and no process is left behind: mission.py stops them)."""
+    """python -m bench.phases --cpu: the real mission with CPU-time timers in its children and
+    in its own ground station; every timer of the three kinds counted calls (and no process is
+    left behind: mission.py stops them)."""
     from bench.phases import main
 
-    assert main(["--duration", "3"]) == 0
+    assert main(["--duration", "3", "--cpu"]) == 0
     out = capsys.readouterr().out
+    assert "mean CPU time per call:" in out
     assert "autopilot (3 processes):" in out and "plant_sim (1 process):" in out
+    assert "gcs (1 process):" in out
     rows = [re.match(r"^\s*(.+?)\s+(\d+) calls\s+([\d.]+) us per call$", line)
             for line in out.splitlines() if "us per call" in line]
-    assert len(rows) == 15 and all(rows)
+    assert len(rows) == 22 and all(rows)
     calls = {m.group(1): int(m.group(2)) for m in rows}
     assert all(float(m.group(3)) > 0.0 for m in rows)
     assert calls["laws and coordination (on_sensors)"] >= 300  # 3 s at 100 Hz
