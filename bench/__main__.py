@@ -15,9 +15,11 @@ maximum):
   the SITL's real-time factor on this machine.
 * ``scale``: a generated formation (bench.scenarios: rows of five, ring of links) of N = 3, 10,
   30 vehicles in the full SITL, ``--scale-duration`` s simulated.
+* ``paper-nopin``: ``paper`` with ``mission.py --no-pin`` (the processes not pinned to CPUs,
+  gcs_tools.placement); ``pinned_speedup`` = paper-nopin wall / paper wall.
 * ``paper-spin`` and ``paper-nospin`` (not in the default set): ``paper`` with
   ``SITL_SPIN_US=1000`` (every process busy-waits up to 1 ms, comms.hil.wait_readable) and
-  with ``SITL_SPIN_US=0`` (none does; by default only the plant does).
+  with ``SITL_SPIN_US=0`` (none does; by default the plant up to 1 ms, the autopilots 0.5 ms).
 * ``realtime``: N = 30 in real-time mode (``--realtime``, 100 Hz) for ``--rt-duration`` s:
   fraction of vehicle-cycles whose answer missed its period, and the lateness of the cycle
   starts against their schedule (jitter).
@@ -62,7 +64,13 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"
 MISSION = ROOT / "gcs_tools" / "mission.py"
 RUN_TIMEOUT = 900.0  # wall s for one run before it is stopped
-SPIN_CASES = {"paper-spin": "1000", "paper-nospin": "0"}  # SITL_SPIN_US, microseconds
+# ``paper`` with another busy wait (SITL_SPIN_US, microseconds) or without CPU pinning:
+# (environment, extra mission.py arguments).
+PAPER_VARIANTS: dict[str, tuple[dict[str, str], list[str]]] = {
+    "paper-spin": ({SPIN_ENV: "1000"}, []),
+    "paper-nospin": ({SPIN_ENV: "0"}, []),
+    "paper-nopin": ({}, ["--no-pin"]),
+}
 
 
 def machine() -> dict[str, Any]:
@@ -248,7 +256,7 @@ def _scenario_file(data: dict[str, Any], folder: Path) -> Path:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="paper,inprocess,transport,scale,realtime",
+    ap.add_argument("--cases", default="paper,paper-nopin,inprocess,transport,scale,realtime",
                     help="comma-separated cases to run (default all)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per case (default 3)")
     ap.add_argument("--scale", default="3,10,30", help="N of the scale case (default 3,10,30)")
@@ -277,12 +285,13 @@ def main(argv: list[str] | None = None) -> int:
         for case in cases:
             t0 = time.monotonic()
             print(f"bench: {case} ...", file=sys.stderr, flush=True)
-            if case == "paper" or case in SPIN_CASES:
-                env = {SPIN_ENV: SPIN_CASES[case]} if case in SPIN_CASES else None
-                res = repeat(args.repeat, lambda w, e=env: sitl_run(PAPER, w, paper_extra, e))
+            if case == "paper" or case in PAPER_VARIANTS:
+                env, extra = PAPER_VARIANTS.get(case, ({}, []))
+                res = repeat(args.repeat, lambda w, e=env, x=paper_extra + extra:
+                             sitl_run(PAPER, w, x, e or None))
                 res["vehicles"], res["sim_s"] = 3, 60.0 if args.quick else 300.0
-                if env:
-                    res["env"] = env
+                if env or extra:
+                    res["variant"] = {"env": env, "args": extra}
             elif case == "inprocess":
                 src = PAPER
                 if args.quick:
@@ -311,6 +320,9 @@ def main(argv: list[str] | None = None) -> int:
         paper, floor = result["cases"].get("paper", {}), result["cases"].get("inprocess", {})
         if paper.get("wall_s") and floor.get("wall_s"):
             result["paper_over_inprocess"] = round(paper["wall_s"] / floor["wall_s"], 2)
+        unpinned = result["cases"].get("paper-nopin", {})
+        if paper.get("wall_s") and unpinned.get("wall_s"):
+            result["pinned_speedup"] = round(unpinned["wall_s"] / paper["wall_s"], 2)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     text = json.dumps(result, indent=1)

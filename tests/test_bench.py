@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -128,3 +130,25 @@ def test_phase_timers_report_every_process_kind(capsys):
     assert all(float(m.group(3)) > 0.0 for m in rows)
     assert calls["laws and coordination (on_sensors)"] >= 300  # 3 s at 100 Hz
     assert calls["integrate one step (all vehicles)"] == 300
+
+
+def test_bench_prints_and_writes_the_paper_cases(tmp_path):
+    """python -m bench --quick on the paper case with and without pinning: one JSON object on
+    stdout and in --out, the machine named, each case's figures and the pinning ratio."""
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "--quick", "--cases", "paper,paper-nopin", "--out",
+         str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)
+    assert printed == json.loads(out.read_text())
+    assert printed["machine"]["cores"] >= 1 and printed["machine"]["python"]
+    for case in ("paper", "paper-nopin"):
+        res = printed["cases"][case]
+        assert res["failed"] == 0, res
+        assert res["sim_s"] == 60.0 and res["realtime_factor"] > 1.0
+        assert res["cycle_median_us"] > 0 and res["rss_mb"]["autopilot"] > 0
+    assert printed["cases"]["paper-nopin"]["variant"]["args"] == ["--no-pin"]
+    assert printed["pinned_speedup"] == pytest.approx(
+        printed["cases"]["paper-nopin"]["wall_s"] / printed["cases"]["paper"]["wall_s"],
+        abs=0.01)
