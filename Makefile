@@ -26,7 +26,7 @@ test: $(STAMP)
 	  exit $$rc
 
 # Timing of the SITL (paper mission, in-process floor, N = 3/10/30, real time): bench.json.
-# About 10 minutes; BENCH_ARGS=--quick for a 2-minute version.
+# About 6 minutes; BENCH_ARGS=--quick for a 1-minute version.
 bench: $(STAMP)
 	$(PY) -m bench $(BENCH_ARGS)
 
