@@ -178,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
                 plant_seen = True
                 sample_gap = wall - last_sample if last_sample is not None else math.inf
                 last_sample = wall
+            gcs.flush_telemetry(wall)  # held telemetry leaves within TELEMETRY_HOLD
             # At 50x real time the plant socket is ready 5000 times a wall second: the GCS
             # link is polled when it has data, and otherwise only for its timers.
             if gcs_sock in ready or wall >= next_gcs_poll:
@@ -197,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
                     plant.send(framer.pack(vehicle.heartbeat()))
                 except OSError:
                     pass
+        gcs.flush_telemetry()
         log.info("vehicle %d shutting down (signal) at t=%.2f", args.sysid, vehicle.t)
         formation.log_stats(vehicle.t)
         gcs.log_stats()

@@ -22,6 +22,18 @@ datagrams are read per call, so a flood cannot starve the plant socket of the sa
 ``STATUSTEXT`` is rate-limited (``STATUSTEXT_RATE``) so refusals triggered by a flood do not
 flood the ground stations in turn.
 
+Telemetry (:meth:`GcsLink.send_telemetry`): the streams due at a control step go out packed in
+as few datagrams as ``BATCH_BYTES`` allows (as PX4 does; a MAVLink receiver takes any number of
+frames per datagram). While the 10 Hz telemetry ticks come faster than one per
+``TELEMETRY_HOLD`` of wall time (lockstep faster than real time), a tick's frames are held and
+the next ticks' added, and the datagram leaves when it is full or its oldest frame is
+``TELEMETRY_HOLD`` old: at 40x real time three ticks share a datagram. Slower (real time), each
+tick leaves at once. Any other message sent first flushes what is held, so the frames keep
+their sequence order on the wire (a ground station counts a sequence gap as lost packets).
+Measured (issue 5, paper mission, 150 s, three runs each): with the autopilots not sending their
+telemetry at all the SITL ran at 45.6-49.1x instead of 38.0-40.1x: each datagram wakes the
+ground station, and the loopback send runs its receive path on the sender's CPU.
+
 Signing (``key``): every outgoing message is signed; incoming messages other than HEARTBEAT
 must carry a valid signature with a fresh timestamp (comms.mavudp), otherwise they are
 dropped, counted in ``refused_unsigned`` and reported (log and ``STATUSTEXT``) at most once
@@ -53,6 +65,8 @@ STATUSTEXT_RATE = 20.0  # per wall s, with a burst of as many
 REFUSED_REPORT_PERIOD = 5.0  # wall s between reports of refused unsigned messages
 STATUSTEXT_LEN = 50  # bytes of text per STATUSTEXT
 _MAX_DATAGRAM = 65535
+BATCH_BYTES = 1200  # datagram payload limit: fits any Ethernet path MTU with IP/UDP headers
+TELEMETRY_HOLD = 0.02  # wall s a telemetry frame may wait for the next ticks' (module docstring)
 _PARAM_TYPE = M.MAV_PARAM_TYPE_REAL32
 _OWN_COMPONENTS = (0, 1)
 
@@ -117,6 +131,10 @@ class GcsLink:
         self._text_id = 0
         self._refused_reported = 0
         self._next_refused_report = 0.0
+        self._held: list[bytes] = []  # telemetry frames not sent yet (send_telemetry)
+        self._held_bytes = 0
+        self._held_since = 0.0  # wall s of the oldest held frame
+        self._last_tick = -math.inf  # wall s of the last send_telemetry
 
     # ------------------------------------------------------------------ sending
     def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
@@ -133,6 +151,7 @@ class GcsLink:
         return data
 
     def send_to(self, msg: mavlink2.MAVLink_message, addr: object) -> None:
+        self.flush_telemetry()
         try:
             self.sock.sendto(self.pack(msg), addr)
         except OSError as e:  # a GCS that went away must not stop the vehicle
@@ -141,12 +160,45 @@ class GcsLink:
     def broadcast(self, msg: mavlink2.MAVLink_message) -> None:
         if not self.peers:
             return
-        data = self.pack(msg)
+        self.flush_telemetry()
+        self._to_peers(self.pack(msg))
+
+    def _to_peers(self, data: bytes) -> None:
         for addr in list(self.peers):
             try:
                 self.sock.sendto(data, addr)
             except OSError:
                 pass
+
+    def send_telemetry(self, msgs: list[mavlink2.MAVLink_message], wall: float) -> None:
+        """One control step's due streams to every ground station, batched (module docstring).
+        ``wall``: monotonic wall time now."""
+        if not self.peers:
+            self._held.clear()
+            self._held_bytes = 0
+            return
+        fast = wall - self._last_tick < TELEMETRY_HOLD
+        self._last_tick = wall
+        for msg in msgs:
+            frame = self.pack(msg)
+            if self._held_bytes + len(frame) > BATCH_BYTES:
+                self.flush_telemetry()
+            if not self._held:
+                self._held_since = wall
+            self._held.append(frame)
+            self._held_bytes += len(frame)
+        if not fast or wall - self._held_since >= TELEMETRY_HOLD:
+            self.flush_telemetry()
+
+    def flush_telemetry(self, wall: float | None = None) -> None:
+        """Send the held telemetry frames; with ``wall``, only if the oldest is
+        ``TELEMETRY_HOLD`` old (called once per loop, so a paused run holds nothing long)."""
+        if not self._held or (wall is not None and wall - self._held_since < TELEMETRY_HOLD):
+            return
+        data = b"".join(self._held)
+        self._held.clear()
+        self._held_bytes = 0
+        self._to_peers(data)
 
     def statustext(self, severity: int, text: str) -> None:
         """Send ``text`` to every peer; longer than 50 bytes, as MAVLink 2 chunks (same non-zero

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import replace
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -443,14 +444,13 @@ class Vehicle:
         self.send_due_telemetry()
 
     def send_due_telemetry(self) -> None:
-        """Send the streams due at the current simulated time, packed in one datagram per
-        ground station (as PX4 does; a MAVLink receiver takes any number of frames per
-        datagram): one datagram a message woke the GCS ~10 times as often (issue 5)."""
+        """Send the streams due at the current simulated time, batched into few datagrams
+        (GcsLink.send_telemetry): one datagram a message woke the GCS ~10 times as often."""
         if self.gcs is None or not self.gcs.peers:
             return
         msgs = [m for sid in self.streams.due(self.t) for m in self._stream(sid)]
         if msgs:
-            _broadcast_batch(self.gcs, msgs)
+            self.gcs.send_telemetry(msgs, time.monotonic())
 
     def send_position_snapshot(self) -> None:
         """The position streams once (used at 1 Hz wall while the clock is held at 0)."""
@@ -517,28 +517,6 @@ def _vel_ned(nav: NavState) -> tuple[float, float, float]:
 def _param(prm: tuple[float, ...], k: int) -> float:
     """Command parameter k (0-based); a short tuple (an in-process caller) reads as 0."""
     return float(prm[k]) if k < len(prm) else 0.0
-
-
-_BATCH_BYTES = 1200  # datagram payload limit: fits any Ethernet path MTU with IP/UDP headers
-
-
-def _broadcast_batch(gcs: GcsLink, msgs: list[mavlink2.MAVLink_message]) -> None:
-    """GcsLink.broadcast of several messages, in as few datagrams as _BATCH_BYTES allows."""
-    batches, size = [[]], 0
-    for m in msgs:
-        frame = gcs.pack(m)
-        if size + len(frame) > _BATCH_BYTES and batches[-1]:
-            batches.append([])
-            size = 0
-        batches[-1].append(frame)
-        size += len(frame)
-    for batch in batches:
-        data = b"".join(batch)
-        for addr in list(gcs.peers):
-            try:
-                gcs.sock.sendto(data, addr)
-            except OSError:
-                pass
 
 
 def _whole(x: float, lo: int, hi: int) -> int | None:

@@ -61,7 +61,7 @@ def _instrument(module: str) -> Callable[[], int]:
 
     if module == "autopilot":
         import autopilot.__main__ as entry
-        from autopilot import formation, vehicle
+        from autopilot import formation, gcs_link, vehicle
 
         for owner, name, label in (
             (entry, "_serve_plant", "state in -> command out -> rest of the step"),
@@ -72,7 +72,7 @@ def _instrument(module: str) -> Callable[[], int]:
             (bus.FormationBus, "publish", "    Zenoh put"),
             (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),
             (vehicle.Vehicle, "_stream", "      build the messages"),
-            (vehicle, "_broadcast_batch", "      frame and send them"),
+            (gcs_link.GcsLink, "send_telemetry", "      frame, batch and send them"),
             (hil, "decode_sensors", "  sensor datagram decode"),
             (hil.Framer, "actuators", "  actuator datagram encode"),
             (entry.hil, "wait_readable", "waiting (also while held at t = 0)"),
