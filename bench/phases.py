@@ -91,14 +91,15 @@ def _instrument(module: str) -> Callable[[], int]:
         ):
             _timed(owner, name, label)
     elif module == "gcs":  # this process: the ground station of bench.phases' run
+        from comms import mavframe
         from gcs_tools import client, progress, tlog
 
         for owner, name, label in (
             (client.VehicleLink, "_receive_loop", "receive threads, all told"),
-            (client, "parse_datagram", "  decode one datagram"),
-            (client.VehicleLink, "_dispatch", "  dispatch one message"),
-            (tlog.TlogWriter, "write", "    tlog write"),
-            (progress.LiveState, "on_message", "    live state (progress line)"),
+            (client.VehicleLink, "_take_frames", "  take one datagram"),
+            (tlog.TlogWriter, "write_frames", "    tlog its frames"),
+            (mavframe, "decode_frame", "    decode a message someone reads"),
+            (progress.LiveState, "on_frame", "    live state (progress line)"),
         ):
             _timed(owner, name, label)
         return lambda: 0

@@ -122,6 +122,47 @@ _FIELDS: dict[int, tuple[type[mavlink2.MAVLink_message], list[tuple[int, int]]]]
 }
 
 
+def frame_spans(data: bytes) -> list[tuple[int, int, int]] | None:
+    """(start, end, msg_id) of every frame of ``data``, or None unless the datagram is nothing
+    but whole, CRC-valid, unsigned MAVLink 2 frames of messages of the dialect."""
+    return _scan(data, _ALL)
+
+
+def decode_frame(data: bytes, start: int, end: int, msg_id: int) -> mavlink2.MAVLink_message:
+    """The message of the frame ``data[start:end]`` (a span of :func:`frame_spans`), built as
+    pymavlink's ``MAVLink.decode`` builds it (same class, fields, header, ``get_msgbuf()``)."""
+    cls, fields = _FIELDS[msg_id]
+    full = cls.unpacker.size
+    payload = data[start + HEADER_LEN:end - CRC_LEN]
+    if len(payload) < full:
+        payload += bytes(full - len(payload))
+    t = cls.unpacker.unpack(payload)
+    args = []
+    for tip, n in fields:
+        field = t[tip]
+        if n == 1:
+            args.append(field.rstrip(b"\0") if type(field) is bytes else field)
+        else:
+            args.append(list(t[tip:tip + n]))
+    msg = cls(*args)
+    msgbuf = bytearray(data[start:end])
+    msg._signed = False
+    msg._msgbuf = msgbuf
+    msg._payload = msgbuf[6:-CRC_LEN]  # sic: what pymavlink 2.4.50 stores
+    msg._crc = data[end - 2] | data[end - 1] << 8
+    msg._header = mavlink2.MAVLink_header(msg_id, 0, data[start + 3], data[start + 1],
+                                          data[start + 4], data[start + 5], data[start + 6])
+    return msg
+
+
+def padded_payload(data: bytes, start: int, end: int, msg_id: int) -> bytes:
+    """The payload of the frame ``data[start:end]``, zero-padded to its full length (MAVLink 2
+    cuts trailing zeros), ready for ``struct`` unpacking in wire order."""
+    payload = data[start + HEADER_LEN:end - CRC_LEN]
+    full = _ALL[msg_id][1]
+    return payload + bytes(full - len(payload)) if len(payload) < full else payload
+
+
 def decode_datagram(data: bytes) -> list[mavlink2.MAVLink_message] | None:
     """The messages of one datagram, built as pymavlink's ``MAVLink.decode`` builds them
     (same classes, fields, header, ``get_msgbuf()``), or None unless the datagram is nothing
@@ -131,32 +172,7 @@ def decode_datagram(data: bytes) -> list[mavlink2.MAVLink_message] | None:
     About a quarter of the cost of pymavlink's parser (issue 5: the GCS decodes every
     telemetry message of every vehicle). Checked against pymavlink in tests/test_hil_codec.py.
     """
-    frames = _scan(data, _ALL)
-    if frames is None:
+    spans = frame_spans(data)
+    if spans is None:
         return None
-    out = []
-    header = mavlink2.MAVLink_header
-    for i, end, msg_id in frames:
-        cls, fields = _FIELDS[msg_id]
-        full = cls.unpacker.size
-        payload = data[i + HEADER_LEN:end - CRC_LEN]
-        if len(payload) < full:
-            payload += bytes(full - len(payload))
-        t = cls.unpacker.unpack(payload)
-        args = []
-        for tip, n in fields:
-            field = t[tip]
-            if n == 1:
-                args.append(field.rstrip(b"\0") if type(field) is bytes else field)
-            else:
-                args.append(list(t[tip:tip + n]))
-        msg = cls(*args)
-        msgbuf = bytearray(data[i:end])
-        msg._signed = False
-        msg._msgbuf = msgbuf
-        msg._payload = msgbuf[6:-CRC_LEN]  # sic: what pymavlink 2.4.50 stores
-        msg._crc = data[end - 2] | data[end - 1] << 8
-        msg._header = header(msg_id, 0, data[i + 3], data[i + 1], data[i + 4], data[i + 5],
-                             data[i + 6])
-        out.append(msg)
-    return out
+    return [decode_frame(data, start, end, msg_id) for start, end, msg_id in spans]

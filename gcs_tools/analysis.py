@@ -92,14 +92,19 @@ class RunLog:
     wall_span: tuple[float, float]  # first and last record of the tlog, wall s
 
     def sim_wall_span(self) -> tuple[float, float, float, float] | None:
-        """(t0, t1, wall0, wall1) of the simulated part (t > 0) of every track, or None."""
+        """(t0, t1, wall0, wall1) of the simulated part (t > 0) of every track, or None.
+
+        wall0, wall1: the earliest reception of the first and of the last instant (any
+        vehicle's): an autopilot running faster than real time holds telemetry up to
+        autopilot.gcs_link.TELEMETRY_HOLD before sending it, so a later reception of the same
+        instant says less about when it was simulated."""
         ts = [(tr.t[tr.t > 0], tr.wall[tr.t > 0]) for tr in self.tracks.values()]
         t = np.concatenate([a for a, _ in ts]) if ts else _EMPTY
         if len(t) < 2:
             return None
         wall = np.concatenate([w for _, w in ts])
-        i0, i1 = int(np.argmin(t)), int(np.argmax(t))
-        return float(t[i0]), float(t[i1]), float(wall[i0]), float(wall[i1])
+        t0, t1 = float(t.min()), float(t.max())
+        return t0, t1, float(wall[t == t0].min()), float(wall[t == t1].min())
 
 
 def settle_time(t: np.ndarray, values: np.ndarray, threshold: float) -> float:

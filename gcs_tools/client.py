@@ -12,6 +12,16 @@ command microservices), with timeouts and retries; every failure is raised as a
 The dialect module is used directly (not ``mavutil``): ``mavutil`` picks MAVLink
 1 or 2 from a process-wide environment variable and its parser state is not
 meant to be shared between a receive thread and callers.
+
+Receiving (issue 5): the tlog gets every frame as received; a message is decoded into a
+pymavlink object only if something reads it (HEARTBEAT, STATUSTEXT, the types a protocol
+exchange waits for, listeners that name their types, every message if a listener or a tap
+does not). Frame listeners (:meth:`VehicleLink.add_frame_listener`) get the raw payload of the
+message types they name, without an object. In a running mission nothing reads most of the
+telemetry: decoding and dispatching all of it cost the SITL a seventh of its speed (the paper
+mission at 46.7-48.9x with the ground station skipping its telemetry, 40.7-42.4x with it).
+Datagrams that are not all whole, unsigned, CRC-valid MAVLink 2 frames of the dialect, and
+every datagram of a link that checks signatures, take pymavlink's parser and are all decoded.
 """
 
 from __future__ import annotations
@@ -31,6 +41,7 @@ from types import TracebackType
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mission_store import MissionItem
+from comms import mavframe
 from comms.mavudp import new_mavlink, parse_datagram
 from gcs_tools.tlog import TlogWriter
 
@@ -152,6 +163,17 @@ class _Subscription:
 
 
 Listener = Callable[[mavlink.MAVLink_message], None]
+FrameListener = Callable[[int, int, bytes], None]  # (sysid, msg_id, zero-padded payload)
+_ALWAYS_DECODED = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATUSTEXT})
+MSG_IDS = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}
+
+
+def message_ids(types: Iterable[str]) -> frozenset[int]:
+    """MAVLink message ids of message type names ("ATTITUDE", ...); unknown names raise."""
+    try:
+        return frozenset(MSG_IDS[t] for t in types)
+    except KeyError as e:
+        raise ValueError(f"unknown MAVLink message type {e.args[0]!r}") from None
 
 
 class VehicleLink:
@@ -200,7 +222,9 @@ class VehicleLink:
         self._send_lock = threading.Lock()
         self._subs_lock = threading.Lock()
         self._subs: list[_Subscription] = []
-        self._listeners: list[Listener] = []
+        self._listeners: list[tuple[Listener, frozenset[int] | None]] = []
+        self._frame_listeners: list[tuple[FrameListener, frozenset[int]]] = []
+        self._frame_ids: frozenset[int] = frozenset()  # what the frame listeners take
         self._taps: list[Listener] = []
         self._heartbeat_seen = threading.Event()
         self._stop = threading.Event()
@@ -239,9 +263,18 @@ class VehicleLink:
     ) -> None:
         self.close()
 
-    def add_listener(self, listener: Listener) -> None:
-        """Call ``listener(msg)`` (in the receive thread) for every message from the vehicle."""
-        self._listeners.append(listener)
+    def add_listener(self, listener: Listener, types: Iterable[str] | None = None) -> None:
+        """Call ``listener(msg)`` (in the receive thread) for every message from the vehicle,
+        or only those of ``types`` (then the others need not be decoded)."""
+        self._listeners.append((listener, None if types is None else message_ids(types)))
+
+    def add_frame_listener(self, listener: FrameListener, types: Iterable[str]) -> None:
+        """Call ``listener(sysid, msg_id, payload)`` (in the receive thread) for every message
+        of ``types`` from the vehicle: the payload zero-padded to its full length, in wire order
+        (pymavlink's ``unpacker`` layout), with no message object built."""
+        ids = message_ids(types)
+        self._frame_listeners.append((listener, ids))
+        self._frame_ids = self._frame_ids | ids
 
     def add_tap(self, tap: Listener) -> None:
         """Call ``tap(msg)`` (in the receive thread) for every message received, from any
@@ -271,17 +304,60 @@ class VehicleLink:
             self.send_heartbeat()
 
     def _receive_loop(self) -> None:
+        fast = self._rx.signing.secret_key is None
         for data in receive_datagrams(self._sock, self._stop):
             now = time.time()
+            spans = mavframe.frame_spans(data) if fast else None
+            if spans is not None:
+                self._take_frames(data, spans, now)
+                continue
             for msg in parse_datagram(self._rx, data):
                 self._dispatch(msg, now)
+                if (msg.get_type() != "BAD_DATA" and msg.get_srcSystem() == self.sysid
+                        and msg.get_msgId() in self._frame_ids):
+                    self._call_frame_listeners(msg.get_msgId(), mavframe.payload_of(msg))
 
-    def _dispatch(self, msg: mavlink.MAVLink_message, now: float) -> None:
+    def _wanted(self) -> frozenset[int] | None:
+        """The message ids someone reads as objects now (None: every message)."""
+        if self._taps or any(ids is None for _, ids in self._listeners):
+            return None
+        with self._subs_lock:
+            ids = {MSG_IDS.get(t, -1) for sub in self._subs for t in sub.types}
+        return _ALWAYS_DECODED.union(ids, *(ids for _, ids in self._listeners))
+
+    def _take_frames(self, data: bytes, spans: list[tuple[int, int, int]], now: float) -> None:
+        """A datagram of whole, valid, unsigned frames: tlog them as they are, decode only
+        the messages someone reads (module docstring)."""
+        if self.tlog is not None:
+            self.tlog.write_frames([data[a:b] for a, b, _ in spans], now)
+        wanted = self._wanted()
+        for a, b, msg_id in spans:
+            if wanted is None or msg_id in wanted:
+                self._dispatch(mavframe.decode_frame(data, a, b, msg_id), now, logged=True)
+            else:
+                self.received += 1
+                if data[a + 5] == self.sysid:
+                    self.last_rx = time.monotonic()
+            if msg_id in self._frame_ids and data[a + 5] == self.sysid:
+                self._call_frame_listeners(msg_id, mavframe.padded_payload(data, a, b, msg_id))
+
+    def _call_frame_listeners(self, msg_id: int, payload: bytes) -> None:
+        for listener, ids in self._frame_listeners:
+            if msg_id in ids:
+                try:
+                    listener(self.sysid, msg_id, payload)
+                except Exception:
+                    self.listener_errors += 1
+                    if self.listener_errors == 1:
+                        log.exception("vehicle %d: frame listener %r failed on message %d",
+                                      self.sysid, listener, msg_id)
+
+    def _dispatch(self, msg: mavlink.MAVLink_message, now: float, logged: bool = False) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             return
         self.received += 1
-        if self.tlog is not None:
+        if self.tlog is not None and not logged:
             self.tlog.write(msg, now)
         for tap in self._taps:
             self._call(tap, msg)
@@ -299,8 +375,10 @@ class VehicleLink:
             subs = [s for s in self._subs if mtype in s.types]
         for sub in subs:
             sub.queue.put(msg)
-        for listener in self._listeners:
-            self._call(listener, msg)
+        msg_id = msg.get_msgId()
+        for listener, ids in self._listeners:
+            if ids is None or msg_id in ids:
+                self._call(listener, msg)
 
     def _call(self, listener: Listener, msg: mavlink.MAVLink_message) -> None:
         """A failing listener must not stop the receive thread (and with it the tlog)."""

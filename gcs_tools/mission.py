@@ -66,7 +66,7 @@ from gcs_tools.processes import (
     sigterm_raises,
     tail,
 )
-from gcs_tools.progress import LiveState, StatusLine
+from gcs_tools.progress import TIMED, LiveState, StatusLine
 from gcs_tools.report import format_summary, write_report
 from gcs_tools.tlog import TlogWriter
 from gcs_tools.waypoints import format_wpl, from_ned
@@ -352,7 +352,7 @@ class Run:
         for j in self.scenario.ids:
             host, port = self.gcs_addr[j]
             self.links[j] = VehicleLink(j, host, port, tlog, signing_key=self.key).start()
-            self.links[j].add_listener(self.state.on_message)
+            self.links[j].add_frame_listener(self.state.on_frame, TIMED)
         if self.options.gcs_out is not None:
             self.forwarder = GcsForwarder(self.options.gcs_out, self.links).start()
             host, port = self.options.gcs_out

@@ -1,7 +1,8 @@
 """Live state of a running mission from the vehicles' telemetry, and the status line drawn
 from it (simulated time, real-time factor, worst cross-track and formation errors).
 
-:class:`LiveState` is a :class:`~gcs_tools.client.VehicleLink` listener: it keeps each
+:class:`LiveState` is a :class:`~gcs_tools.client.VehicleLink` frame listener (it reads the
+few fields it needs from the raw payloads, no message objects: issue 5): it keeps each
 vehicle's latest simulated time (``time_boot_ms``) and its reported ``e_y``, ``e_z`` and
 ``xi`` (``NAMED_VALUE_FLOAT``, autopilot/telemetry.py). The status line shows them as they
 arrive; the figures of the run report are computed from the tlog afterwards.
@@ -14,6 +15,7 @@ tenth of the scenario's duration, so a log gets about ten of them.
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 from collections import deque
@@ -23,12 +25,19 @@ from typing import TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from comms import mavframe
+
 TTY_PERIOD = 1.0  # wall s between redraws on a terminal
 RATE_WINDOW = 5.0  # wall s over which the real-time factor is measured
 LINES = 10  # plain lines per run when not on a terminal
-# Streams whose time_boot_ms is the simulated time (NAV_CONTROLLER_OUTPUT has no time).
-_TIMED = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
-                    "GLOBAL_POSITION_INT"})  # fmt: skip
+# Streams whose time_boot_ms is the simulated time (NAV_CONTROLLER_OUTPUT has no time); it
+# leads each one's payload in wire order (tests/test_gcs_tools.py checks that).
+TIMED = ("ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "GLOBAL_POSITION_INT")
+_TIMED_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{t}") for t in TIMED)
+_NVF_ID = mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
+_NVF = struct.Struct("<If10s")  # NAMED_VALUE_FLOAT in wire order: time_boot_ms, value, name
+_TIME = struct.Struct("<I")
+_WATCHED = {b"e_y": "e_y", b"e_z": "e_z", b"xi": "xi"}
 
 
 @dataclass
@@ -56,19 +65,27 @@ class LiveState:
         self._lock = threading.Lock()
 
     def on_message(self, msg: mavlink.MAVLink_message) -> None:
-        v = self.vehicles.get(msg.get_srcSystem())
-        mtype = msg.get_type()
-        if v is None or mtype not in _TIMED:
+        """:meth:`on_frame` of a message object (a listener of decoded messages)."""
+        self.on_frame(msg.get_srcSystem(), msg.get_msgId(), mavframe.payload_of(msg))
+
+    def on_frame(self, sysid: int, msg_id: int, payload: bytes) -> None:
+        """One message of vehicle ``sysid``: its id and full-length wire-order payload."""
+        v = self.vehicles.get(sysid)
+        if v is None or msg_id not in _TIMED_IDS:
             return
         with self._lock:
-            t = msg.time_boot_ms * 1e-3
+            t_ms = _TIME.unpack_from(payload)[0]
+            t = t_ms * 1e-3
             if not t <= v.t:  # also when v.t is still NaN
                 v.t = t
                 v.wall_advanced = self.clock()
-            if mtype == "NAMED_VALUE_FLOAT" and msg.name in ("e_y", "e_z", "xi"):
-                setattr(v, msg.name, msg.value)
-                if msg.name == "xi":
-                    v.xi_history.append((msg.time_boot_ms, msg.value))
+            if msg_id == _NVF_ID:
+                _, value, raw = _NVF.unpack_from(payload)
+                name = _WATCHED.get(raw.rstrip(b"\0"))
+                if name is not None:
+                    setattr(v, name, value)
+                    if name == "xi":
+                        v.xi_history.append((t_ms, value))
 
     def sim_time(self) -> float:
         """The latest simulated time any vehicle reported (NaN before any)."""

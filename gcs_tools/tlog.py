@@ -17,7 +17,7 @@ from __future__ import annotations
 import struct
 import threading
 import time
-from collections.abc import Collection, Iterator
+from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Protocol
@@ -52,12 +52,17 @@ class TlogWriter:
         ``timestamp`` is wall-clock seconds since the epoch (default: now).
         """
         frame = message if isinstance(message, bytes | bytearray) else message.get_msgbuf()
-        usec = int((time.time() if timestamp is None else timestamp) * 1e6)
+        self.write_frames([bytes(frame)], timestamp)
+
+    def write_frames(self, frames: Sequence[bytes], timestamp: float | None = None) -> None:
+        """Append raw frames (e.g. all of one datagram) with one timestamp, in one write."""
+        stamp = _STAMP.pack(int((time.time() if timestamp is None else timestamp) * 1e6))
+        data = b"".join(stamp + f for f in frames)
         with self._lock:
             if self._file.closed:
                 return  # a receive thread may outlive the run by one message
-            self._file.write(_STAMP.pack(usec) + bytes(frame))
-            self.count += 1
+            self._file.write(data)
+            self.count += len(frames)
             now = time.monotonic()
             if now - self._last_flush >= self._flush_interval:
                 self._file.flush()

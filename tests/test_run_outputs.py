@@ -85,7 +85,8 @@ def _independent(tlog: Path, sc) -> dict:
     out["formation"] = {"final": spread[-1], "settle": _settle(tc, spread, 0.5),
                         "initial": spread[0], "spread": dict(zip(common, spread, strict=True))}
     later = [(k, w) for d in pos.values() for k, (*_, w) in d.items() if k > 0]
-    (k0, w0), (k1, w1) = min(later), max(later)
+    (k0, w0), k1 = min(later), max(later)[0]
+    w1 = min(w for k, w in later if k == k1)  # the earliest reception of each end instant
     out["rtf"] = (k1 - k0) / 1000.0 / (w1 - w0)
     out["pos"], out["named"] = pos, named
     return out

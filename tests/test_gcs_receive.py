@@ -1,0 +1,94 @@
+"""The ground station's receive path (gcs_tools.client.VehicleLink, issue 5): every frame goes
+to the tlog as received, only the messages something reads are decoded, frame listeners get
+raw payloads, and datagrams the fast path does not take still get pymavlink's parser."""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as M
+
+from gcs_tools.client import VehicleLink, message_ids
+from gcs_tools.progress import TIMED, LiveState
+from gcs_tools.tlog import TlogWriter
+
+
+def _wait(cond, timeout: float = 10.0) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.01)
+
+
+def test_tlog_gets_everything_listeners_only_their_types(tmp_path: Path) -> None:
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(10)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    objects: list[M.MAVLink_message] = []
+    frames: list[tuple[int, int, bytes]] = []
+    sent = [mav.attitude_encode(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0),
+            mav.named_value_float_encode(1000, b"xi", 2.5),
+            mav.local_position_ned_encode(1000, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0),
+            mav.heartbeat_encode(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, 0, 0, 0)]
+    raw = [bytes(m.pack(mav)) for m in sent]
+    path = tmp_path / "t.tlog"
+    try:
+        with TlogWriter(path) as tlog:
+            link = VehicleLink(1, "127.0.0.1", vehicle.getsockname()[1], tlog)
+            link.add_listener(objects.append, ["ATTITUDE"])
+            link.add_frame_listener(lambda *f: frames.append(f), ["NAMED_VALUE_FLOAT"])
+            with link.start():
+                _, gcs = vehicle.recvfrom(65535)  # the link's first HEARTBEAT
+                vehicle.sendto(b"".join(raw), gcs)  # one datagram: the fast path
+                # A truncated frame after a whole one: pymavlink's parser, every message.
+                vehicle.sendto(raw[1] + raw[0][:9], gcs)
+                _wait(lambda: link.received >= 5)
+                assert link.last_heartbeat is not None  # always decoded
+    finally:
+        vehicle.close()
+    assert [m.get_type() for m in objects] == ["ATTITUDE"]
+    assert objects[0].roll == pytest.approx(0.1) and objects[0].get_msgbuf() == raw[0]
+    # The NAMED_VALUE_FLOAT of both datagrams, as zero-padded wire-order payloads.
+    assert len(frames) == 2 and {f[:2] for f in frames} == {(1, M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)}
+    for _, _, payload in frames:
+        t_ms, value, name = struct.unpack("<If10s", payload)
+        assert (t_ms, value, name.rstrip(b"\0")) == (1000, 2.5, b"xi")
+    log = mavutil.mavlink_connection(str(path))
+    got = []
+    while (m := log.recv_match()) is not None:
+        got.append(bytes(m.get_msgbuf()))
+    assert got == raw + [raw[1]]  # every whole frame, as sent (the truncated one is not one)
+
+
+def test_live_state_reads_the_payloads_it_is_given() -> None:
+    """LiveState.on_frame (raw payloads) and on_message (objects) agree; time_boot_ms leads
+    the wire-order payload of every stream it takes the simulated time from."""
+    for name in TIMED:
+        cls = M.mavlink_map[next(iter(message_ids([name])))]
+        assert cls.ordered_fieldnames[0] == "time_boot_ms" and cls.unpacker.format[:2] == "<I"
+    mav = M.MAVLink(None, srcSystem=2, srcComponent=1)
+    a, b = LiveState([2], clock=lambda: 5.0), LiveState([2], clock=lambda: 5.0)
+    msgs = [mav.named_value_float_encode(2500, n, v) for n, v in ((b"e_y", 1.5), (b"e_z", -0.5),
+                                                                  (b"xi", 40.0), (b"u_c", 9.0))]
+    msgs.append(mav.attitude_encode(2600, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    for m in msgs:
+        decoded = M.MAVLink(None).decode(bytearray(m.pack(mav)))
+        a.on_message(decoded)
+        payload = decoded.get_msgbuf()[10:-2]
+        full = type(decoded).unpacker.size
+        b.on_frame(2, decoded.get_msgId(), bytes(payload) + bytes(full - len(payload)))
+    for s in (a, b):
+        v = s.vehicles[2]
+        assert (v.t, v.e_y, v.e_z, v.xi) == (2.6, 1.5, -0.5, 40.0)
+        assert list(v.xi_history) == [(2500, 40.0)]
+
+
+def test_unknown_message_types_are_refused() -> None:
+    with pytest.raises(ValueError, match="NO_SUCH"):
+        message_ids(["ATTITUDE", "NO_SUCH"])
