@@ -80,6 +80,10 @@ class Commands(Protocol):
 
     def param_changed(self, name: str) -> None: ...
 
+    def greeting(self) -> list[mavlink2.MAVLink_message]:
+        """What a newly heard ground station gets at once (e.g. the origin, once known)."""
+        ...
+
 
 class _TokenBucket:
     """At most ``rate`` events per second on average, ``rate`` at once (wall clock)."""
@@ -255,9 +259,15 @@ class GcsLink:
                 del self.peers[addr]
 
     def _add_peer(self, addr: object, wall: float) -> None:
-        if addr not in self.peers and len(self.peers) >= MAX_PEERS:
+        new = addr not in self.peers
+        if new and len(self.peers) >= MAX_PEERS:
             del self.peers[min(self.peers, key=self.peers.__getitem__)]
         self.peers[addr] = wall
+        if new and self.commands is not None:
+            # The origin goes out once when it becomes known; a station that starts listening
+            # later (or whose first heartbeat came just after) would otherwise never get it.
+            for msg in self.commands.greeting():
+                self.send_to(msg, addr)
 
     def _report_refused(self, wall: float) -> None:
         refused = self.mav.signing.reject_count

@@ -400,6 +400,12 @@ class Vehicle:
         state = M.MISSION_STATE_ACTIVE if self.auto else M.MISSION_STATE_NOT_STARTED
         return self.gcs.mav.mission_current_encode(seg + 1, len(self.items), state)
 
+    def greeting(self) -> list[mavlink2.MAVLink_message]:
+        """GcsLink: a new ground station gets GPS_GLOBAL_ORIGIN and HOME_POSITION at once."""
+        if self.gcs is None or self.origin is None:
+            return []
+        return self._origin_messages()
+
     def _send_origin(self) -> None:
         if self.gcs is None or self.origin is None:
             return

@@ -166,6 +166,24 @@ def test_origin_from_the_plant_is_reported(gcs):
     assert (m.latitude, m.longitude) == (int(ORIGIN[0] * 1e7), int(ORIGIN[1] * 1e7))
 
 
+def test_a_ground_station_heard_later_gets_the_origin_at_once(vehicle):
+    """The origin went out when the plant gave it; a station whose first heartbeat comes
+    afterwards gets GPS_GLOBAL_ORIGIN and HOME_POSITION in answer to it, without asking."""
+    late = Gcs(vehicle[0])
+    try:
+        late.send(late.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        got = {}
+        for _ in range(2):
+            m = late.recv(("GPS_GLOBAL_ORIGIN", "HOME_POSITION"), timeout=2.0,
+                          cond=lambda m: m.get_type() not in got)
+            assert m is not None, got
+            got[m.get_type()] = m
+        assert got["HOME_POSITION"].latitude == int(ORIGIN[0] * 1e7)
+        assert got["GPS_GLOBAL_ORIGIN"].longitude == int(ORIGIN[1] * 1e7)
+    finally:
+        late.sock.close()
+
+
 def test_upload_local_ned_mission_int_and_read_back(gcs):
     pts = [(0.0, 0.0, 10.0), (250.5, -30.25, 12.0), (400.0, 100.0, 12.0)]
     assert gcs.upload([_local(k, *p) for k, p in enumerate(pts)]) == M.MAV_MISSION_ACCEPTED
