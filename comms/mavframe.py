@@ -97,14 +97,15 @@ def unframe(data: bytes, known: dict[int, tuple[bytes, int]]
     frames = _scan(data, known)
     if frames is None:
         return None
-    out = []
-    for i, end, msg_id in frames:
-        payload = data[i + HEADER_LEN:end - CRC_LEN]
-        full = known[msg_id][1]
-        if len(payload) < full:
-            payload += bytes(full - len(payload))
-        out.append((msg_id, data[i + 5], data[i + 6], payload))
-    return out
+    return [(msg_id, data[i + 5], data[i + 6], _padded(data, i, end, known[msg_id][1]))
+            for i, end, msg_id in frames]
+
+
+def _padded(data: bytes, start: int, end: int, full: int) -> bytes:
+    """The payload of the frame ``data[start:end]`` zero-padded to ``full`` bytes (MAVLink 2 cuts
+    the trailing zeros), ready for ``struct`` unpacking in wire order."""
+    payload = data[start + HEADER_LEN:end - CRC_LEN]
+    return payload + bytes(full - len(payload)) if len(payload) < full else payload
 
 
 def known_messages(*classes: type[mavlink2.MAVLink_message]) -> dict[int, tuple[bytes, int]]:
@@ -132,11 +133,7 @@ def decode_frame(data: bytes, start: int, end: int, msg_id: int) -> mavlink2.MAV
     """The message of the frame ``data[start:end]`` (a span of :func:`frame_spans`), built as
     pymavlink's ``MAVLink.decode`` builds it (same class, fields, header, ``get_msgbuf()``)."""
     cls, fields = _FIELDS[msg_id]
-    full = cls.unpacker.size
-    payload = data[start + HEADER_LEN:end - CRC_LEN]
-    if len(payload) < full:
-        payload += bytes(full - len(payload))
-    t = cls.unpacker.unpack(payload)
+    t = cls.unpacker.unpack(_padded(data, start, end, cls.unpacker.size))
     args = []
     for tip, n in fields:
         field = t[tip]
@@ -156,11 +153,9 @@ def decode_frame(data: bytes, start: int, end: int, msg_id: int) -> mavlink2.MAV
 
 
 def padded_payload(data: bytes, start: int, end: int, msg_id: int) -> bytes:
-    """The payload of the frame ``data[start:end]``, zero-padded to its full length (MAVLink 2
-    cuts trailing zeros), ready for ``struct`` unpacking in wire order."""
-    payload = data[start + HEADER_LEN:end - CRC_LEN]
-    full = _ALL[msg_id][1]
-    return payload + bytes(full - len(payload)) if len(payload) < full else payload
+    """The payload of the frame ``data[start:end]`` (a span of :func:`frame_spans`),
+    zero-padded to its full length, in wire order."""
+    return _padded(data, start, end, _ALL[msg_id][1])
 
 
 def decode_datagram(data: bytes) -> list[mavlink2.MAVLink_message] | None:

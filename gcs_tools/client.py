@@ -322,8 +322,8 @@ class VehicleLink:
         if self._taps or any(ids is None for _, ids in self._listeners):
             return None
         with self._subs_lock:
-            ids = {MSG_IDS.get(t, -1) for sub in self._subs for t in sub.types}
-        return _ALWAYS_DECODED.union(ids, *(ids for _, ids in self._listeners))
+            waited = {MSG_IDS.get(t, -1) for sub in self._subs for t in sub.types}
+        return _ALWAYS_DECODED.union(waited, *(ids for _, ids in self._listeners))
 
     def _take_frames(self, data: bytes, spans: list[tuple[int, int, int]], now: float) -> None:
         """A datagram of whole, valid, unsigned frames: tlog them as they are, decode only
