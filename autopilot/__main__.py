@@ -93,8 +93,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="add N to the process's scheduling niceness at start (default "
                     f"{DEFAULT_NICE}): on a shared machine the plant, which keeps the clock, goes "
                     "first; 0 keeps the caller's priority")
+    ap.add_argument("--spin-us", type=float, metavar="US",
+                    help="busy-wait up to US microseconds for the next sensor sample before "
+                    "blocking, while samples come that fast (lockstep at speed; comms/hil.py); "
+                    f"default ${hil.SPIN_ENV} or {hil.AUTOPILOT_SPIN * 1e6:g}, 0 = never (what "
+                    "mission.py passes to an autopilot that shares the plant's CPU)")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
+    if args.spin_us is not None and not (math.isfinite(args.spin_us) and args.spin_us >= 0):
+        ap.error(f"--spin-us must be a finite number >= 0, got {args.spin_us:g}")
     try:
         args.model = nominal_model(args.nominal)
     except ValueError as e:
@@ -170,7 +177,9 @@ def run(args: argparse.Namespace) -> int:
         socks = [plant, gcs_sock]
         # Busy-wait (comms.hil.wait_readable) only while samples come faster than the budget:
         # in lockstep at speed, never in real time.
-        spin, sample_gap = hil.spin_budget(hil.AUTOPILOT_SPIN), math.inf
+        spin = (hil.spin_budget(hil.AUTOPILOT_SPIN) if args.spin_us is None
+                else args.spin_us * 1e-6)
+        sample_gap = math.inf
         while not stop.requested:
             ready = hil.wait_readable(socks, 0.05, spin if sample_gap < spin else 0.0)
             wall = time.monotonic()

@@ -62,6 +62,7 @@ PEER_TIMEOUT = 10.0  # wall s: a ground-station address is a network matter, not
 MAX_PEERS = 16
 MAX_DATAGRAMS_PER_POLL = 16  # ~0.5 ms of parsing: the control step waits no longer
 STATUSTEXT_RATE = 20.0  # per wall s, with a burst of as many
+Outgoing = mavlink2.MAVLink_message | mavframe.Packed
 REFUSED_REPORT_PERIOD = 5.0  # wall s between reports of refused unsigned messages
 STATUSTEXT_LEN = 50  # bytes of text per STATUSTEXT
 _MAX_DATAGRAM = 65535
@@ -141,27 +142,34 @@ class GcsLink:
         self._last_tick = -math.inf  # wall s of the last send_telemetry
 
     # ------------------------------------------------------------------ sending
-    def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
+    def pack(self, msg: Outgoing) -> bytes:
         """Frame ``msg`` (signed when the link signs) with the next sequence number; pymavlink's
         pack() alone leaves it at 0, which breaks a GCS's packet-loss count. Unsigned frames
         take comms.mavframe (the same bytes, a quarter of the cost: telemetry is the
-        autopilot's biggest sender, issue 5)."""
+        autopilot's biggest sender, issue 5); the telemetry streams come already serialized
+        (mavframe.Packed), and become pymavlink messages only to be signed."""
         mav = self.mav
-        if self.signed:
+        if isinstance(msg, mavframe.Packed):
+            if self.signed:
+                data = mavframe.message_of(msg).pack(mav)
+            else:
+                data = mavframe.frame(mav.seq, mav.srcSystem, mav.srcComponent, msg.msg_id,
+                                      msg.crc_extra, msg.payload)
+        elif self.signed:
             data = msg.pack(mav)
         else:
             data = mavframe.frame_message(msg, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         return data
 
-    def send_to(self, msg: mavlink2.MAVLink_message, addr: object) -> None:
+    def send_to(self, msg: Outgoing, addr: object) -> None:
         self.flush_telemetry()
         try:
             self.sock.sendto(self.pack(msg), addr)
         except OSError as e:  # a GCS that went away must not stop the vehicle
             self.log.debug("send to %s failed: %s", addr, e)
 
-    def broadcast(self, msg: mavlink2.MAVLink_message) -> None:
+    def broadcast(self, msg: Outgoing) -> None:
         if not self.peers:
             return
         self.flush_telemetry()
@@ -174,7 +182,7 @@ class GcsLink:
             except OSError:
                 pass
 
-    def send_telemetry(self, msgs: list[mavlink2.MAVLink_message], wall: float) -> None:
+    def send_telemetry(self, msgs: list[Outgoing], wall: float) -> None:
         """One control step's due streams to every ground station, batched (module docstring).
         ``wall``: monotonic wall time now."""
         if not self.peers:

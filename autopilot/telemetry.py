@@ -27,7 +27,16 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from comms.mavframe import Encoder
+
 M = mavlink2
+
+# The streams' serializers (comms.mavframe.Encoder: pymavlink's _encode argument order).
+ATTITUDE = Encoder(M.MAVLink_attitude_message)
+LOCAL_POSITION_NED = Encoder(M.MAVLink_local_position_ned_message)
+GLOBAL_POSITION_INT = Encoder(M.MAVLink_global_position_int_message)
+NAV_CONTROLLER_OUTPUT = Encoder(M.MAVLink_nav_controller_output_message)
+NAMED_VALUE_FLOAT = Encoder(M.MAVLink_named_value_float_message)
 
 # Stream ids: MAVLink message ids, plus a pseudo id for the link-statistics batch.
 LINK_STATS = -1

@@ -27,11 +27,12 @@ from dataclasses import replace
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from autopilot import telemetry as tm
 from autopilot.allocation import allocate
 from autopilot.cross_track import CrossTrackGains, cross_track_control, path_relative
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT, LinkWatch
 from autopilot.formation import Formation
-from autopilot.gcs_link import GcsLink
+from autopilot.gcs_link import GcsLink, Outgoing
 from autopilot.geodesy import Origin
 from autopilot.mission_store import MissionItem
 from autopilot.navigation import NavState, nav_from_sensors
@@ -467,25 +468,23 @@ class Vehicle:
             for m in self._stream(sid):
                 self.gcs.broadcast(m)
 
-    def _stream(self, sid: int) -> list[mavlink2.MAVLink_message]:
+    def _stream(self, sid: int) -> list[Outgoing]:
         nav, gcs = self.nav, self.gcs
         if nav is None or gcs is None:
             return []
-        mav = gcs.mav
         tb = int(round(self.t * 1000))
         if sid == M.MAVLINK_MSG_ID_ATTITUDE:
-            return [mav.attitude_encode(tb, nav.phi, nav.theta, nav.psi, nav.p, nav.q, nav.r)]
+            return [tm.ATTITUDE(tb, nav.phi, nav.theta, nav.psi, nav.p, nav.q, nav.r)]
         if sid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             vn, ve, vd = _vel_ned(nav)
-            return [mav.local_position_ned_encode(tb, nav.pos[0], nav.pos[1], nav.pos[2],
-                                                  vn, ve, vd)]
+            return [tm.LOCAL_POSITION_NED(tb, nav.pos[0], nav.pos[1], nav.pos[2], vn, ve, vd)]
         if sid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             if self.origin is None:
                 return []
             lat, lon, alt = self.origin.to_geodetic(*nav.pos)
             vn, ve, vd = _vel_ned(nav)
             hdg = int(round(math.degrees(nav.psi) % 360.0 * 100)) % 36000
-            return [mav.global_position_int_encode(
+            return [tm.GLOBAL_POSITION_INT(
                 tb, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
                 int(round((alt - self.origin.alt) * 1000)),
                 int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), hdg)]
@@ -498,16 +497,16 @@ class Vehicle:
             seg = self.path.segments[ps.k] if self.path is not None else None
             to_end = max(0.0, seg.length - ps.x_p) if seg is not None else 0.0
             heading = math.degrees(math.atan2(seg.x_axis[1], seg.x_axis[0])) if seg else 0.0
-            return [mav.nav_controller_output_encode(
+            return [tm.NAV_CONTROLLER_OUTPUT(
                 0.0, math.degrees(out.theta_los), int(round(heading + math.degrees(out.psi_los))),
                 int(round(heading)), min(65535, int(to_end)), ps.e_z, nav.u - self.u_c,
                 math.hypot(ps.e_y, ps.e_z))]
         if sid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-            values = (("u_c", self.u_c), ("x_along", ps.x), ("xi", ps.xi), ("e_y", ps.e_y),
-                      ("e_z", ps.e_z), ("form_err", self.formation.error))
-            return [mav.named_value_float_encode(tb, n.encode(), v) for n, v in values]
+            values = ((b"u_c", self.u_c), (b"x_along", ps.x), (b"xi", ps.xi), (b"e_y", ps.e_y),
+                      (b"e_z", ps.e_z), (b"form_err", self.formation.error))
+            return [tm.NAMED_VALUE_FLOAT(tb, n, v) for n, v in values]
         if sid == LINK_STATS:
-            return [mav.named_value_float_encode(tb, n.encode(), v)
+            return [tm.NAMED_VALUE_FLOAT(tb, n.encode(), v)
                     for n, v in self.formation.link_summary(self.t)]
         return []
 

@@ -84,7 +84,7 @@ def _instrument(module: str) -> Callable[[], int]:
 
         for owner, name, label in (
             (server.PlantServer, "_send_state", "send the states"),
-            (world.World, "sensor_samples", "  sensor samples"),
+            (world.World, "navigation", "  navigation rows"),
             (server.PlantServer, "_receive", "wait for and take the answers"),
             (server.PlantServer, "_take", "  take one answer"),
             (world.World, "advance", "integrate one step (all vehicles)"),

@@ -120,6 +120,16 @@ class SensorSample:
     rates: tuple[float, float, float]
     specific_force: tuple[float, float, float]
 
+    @classmethod
+    def from_row(cls, time_usec: int, r: Sequence[float]) -> SensorSample:
+        """The sample of a navigation row: x y z, q_w q_x q_y q_z, u v w, p q r, f_x f_y f_z."""
+        return cls(time_usec, (r[0], r[1], r[2]), (r[3], r[4], r[5], r[6]), (r[7], r[8], r[9]),
+                   (r[10], r[11], r[12]), (r[13], r[14], r[15]))
+
+    def row(self) -> tuple[float, ...]:
+        """The navigation row of this sample (:meth:`from_row`'s order)."""
+        return (*self.pos, *self.quat, *self.vel_body, *self.rates, *self.specific_force)
+
 
 @dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
 class ActuatorSample:
@@ -165,10 +175,13 @@ class Framer:
 
     def sensors(self, s: SensorSample) -> bytes:
         """The ODOMETRY + HIGHRES_IMU datagram of one sensor sample."""
-        p, q, v, w, f = s.pos, s.quat, s.vel_body, s.rates, s.specific_force
-        odo = _ODO_HEAD.pack(s.time_usec, p[0], p[1], p[2], q[0], q[1], q[2], q[3],
-                             v[0], v[1], v[2], w[0], w[1], w[2]) + _ODO_TAIL
-        imu = _IMU_HEAD.pack(s.time_usec, f[0], f[1], f[2], w[0], w[1], w[2]) + _IMU_TAIL
+        return self.state(s.time_usec, s.row())
+
+    def state(self, time_usec: int, r: Sequence[float]) -> bytes:
+        """The ODOMETRY + HIGHRES_IMU datagram of one navigation row (SensorSample.from_row's
+        order; the plant sends its rows without making samples of them)."""
+        odo = _ODO_HEAD.pack(time_usec, *r[:13]) + _ODO_TAIL
+        imu = _IMU_HEAD.pack(time_usec, r[13], r[14], r[15], r[10], r[11], r[12]) + _IMU_TAIL
         return (self.frame(ODOMETRY_ID, _HOT[ODOMETRY_ID][0], odo)
                 + self.frame(HIGHRES_IMU_ID, _HOT[HIGHRES_IMU_ID][0], imu))
 

@@ -11,7 +11,9 @@ tests/test_hil_codec.py. Signed frames always take pymavlink's path (comms.mavud
 
 from __future__ import annotations
 
+import operator
 import struct
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -37,6 +39,47 @@ def frame(seq: int, sysid: int, compid: int, msg_id: int, crc_extra: bytes,
     body = HEADER.pack(STX_V2, len(payload), 0, 0, seq, sysid, compid, msg_id & 0xFFFF,
                        msg_id >> 16) + payload
     return body + crc16(crc_extra, crc16(body[1:])).to_bytes(2, "little")
+
+
+class Packed(NamedTuple):
+    """A message serialized without a pymavlink object: id, CRC_EXTRA (one byte) and the
+    full-length payload in wire order (:class:`Encoder`)."""
+
+    msg_id: int
+    crc_extra: bytes
+    payload: bytes
+
+
+class Encoder:
+    """Serialize one message type from its fields in the argument order of pymavlink's
+    ``<name>_encode`` (declaration order), without making a pymavlink message.
+
+    Telemetry is the autopilot's busiest sender (issue 5): making the object and having
+    pymavlink pack it cost about twice what one ``struct`` call on the reordered fields costs.
+    The layout, field order and CRC_EXTRA come from pymavlink's class, not retyped; checked
+    byte for byte against pymavlink in tests/test_hil_codec.py. Types without array fields
+    only (char arrays are single ``bytes`` fields, as in pymavlink).
+    """
+
+    def __init__(self, cls: type[mavlink2.MAVLink_message]) -> None:
+        if any(n != 1 for n in cls.lengths):
+            raise ValueError(f"{cls.__name__} has array fields: use pymavlink's encoder")
+        self.msg_id = cls.id
+        self.crc_extra = bytes((cls.crc_extra,))
+        # cls.orders[declaration index] = wire index; the struct wants wire order.
+        perm = [cls.orders.index(w) for w in range(len(cls.orders))]
+        self._wire_order = (None if perm == sorted(perm) else operator.itemgetter(*perm))
+        self._pack = cls.unpacker.pack
+
+    def __call__(self, *fields: object) -> Packed:
+        order = self._wire_order
+        return Packed(self.msg_id, self.crc_extra,
+                      self._pack(*fields) if order is None else self._pack(*order(fields)))
+
+
+def message_of(packed: Packed) -> mavlink2.MAVLink_message:
+    """The pymavlink message of a :class:`Packed` one (e.g. to sign it)."""
+    return _message(packed.msg_id, packed.payload)
 
 
 def _payload_only(_mav: object, _crc_extra: int, payload: bytes,
@@ -123,6 +166,20 @@ _FIELDS: dict[int, tuple[type[mavlink2.MAVLink_message], list[tuple[int, int]]]]
 }
 
 
+def _message(msg_id: int, payload: bytes) -> mavlink2.MAVLink_message:
+    """The message of a full-length payload, with the fields pymavlink's decode() gives it."""
+    cls, fields = _FIELDS[msg_id]
+    t = cls.unpacker.unpack(payload)
+    args = []
+    for tip, n in fields:
+        field = t[tip]
+        if n == 1:
+            args.append(field.rstrip(b"\0") if type(field) is bytes else field)
+        else:
+            args.append(list(t[tip:tip + n]))
+    return cls(*args)
+
+
 def frame_spans(data: bytes) -> list[tuple[int, int, int]] | None:
     """(start, end, msg_id) of every frame of ``data``, or None unless the datagram is nothing
     but whole, CRC-valid, unsigned MAVLink 2 frames of messages of the dialect."""
@@ -132,16 +189,7 @@ def frame_spans(data: bytes) -> list[tuple[int, int, int]] | None:
 def decode_frame(data: bytes, start: int, end: int, msg_id: int) -> mavlink2.MAVLink_message:
     """The message of the frame ``data[start:end]`` (a span of :func:`frame_spans`), built as
     pymavlink's ``MAVLink.decode`` builds it (same class, fields, header, ``get_msgbuf()``)."""
-    cls, fields = _FIELDS[msg_id]
-    t = cls.unpacker.unpack(_padded(data, start, end, cls.unpacker.size))
-    args = []
-    for tip, n in fields:
-        field = t[tip]
-        if n == 1:
-            args.append(field.rstrip(b"\0") if type(field) is bytes else field)
-        else:
-            args.append(list(t[tip:tip + n]))
-    msg = cls(*args)
+    msg = _message(msg_id, _padded(data, start, end, _ALL[msg_id][1]))
     msgbuf = bytearray(data[start:end])
     msg._signed = False
     msg._msgbuf = msgbuf

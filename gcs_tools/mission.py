@@ -45,6 +45,7 @@ from typing import Any, TextIO
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.geodesy import Origin as GeoOrigin
+from comms import hil
 from comms.config import ConfigError
 from comms.mavudp import load_signing_key
 from gcs_tools import placement
@@ -327,6 +328,10 @@ class Run:
                 j, self.scenario_file, self.ports, self.fleet, self.options,
                 self.scenario.nominal,
             )
+            # $SITL_SPIN_US, when set, is the user's one budget for every process.
+            spin = self.placement.spin[j] if self.placement is not None else None
+            if spin is not None and hil.SPIN_ENV not in os.environ:
+                argv += ["--spin-us", f"{spin * 1e6:g}"]
             log.info("start autopilot %d: %s", j, " ".join(argv))
             self._pin_autopilot(procs.start(f"autopilot-{j}", argv), j)
         self.say(f"started plant and {len(self.scenario.ids)} autopilot(s)")

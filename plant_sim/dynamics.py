@@ -99,6 +99,7 @@ from plant_sim.remus100 import (
     P_ZG,
     PARAM_LAYOUT_VERSION,
 )
+from plant_sim.sensors import euler_to_quaternion
 
 STATE_SIZE = 15
 (
@@ -300,6 +301,36 @@ def specific_force(states: np.ndarray, cmd: np.ndarray, params: np.ndarray,
         f[i, 1] = d[IV] + (r * u - p * w) - g * cth * sphi
         f[i, 2] = d[IW] + (p * v - q * u) - g * cth * cphi
     return f
+
+
+NAV_SIZE = 16
+"""navigation_rows columns, comms.hil.SensorSample.from_row's order: x y z | q_w q_x q_y q_z |
+u v w | p q r | f_x f_y f_z."""
+
+
+@njit(cache=True)
+def navigation_rows(states: np.ndarray, cmd: np.ndarray, params: np.ndarray,
+                    current_ned: np.ndarray) -> np.ndarray:
+    """The ideal navigation solution of every vehicle, (N, NAV_SIZE): NED position, the
+    body->NED attitude quaternion of the ZYX Euler angles (plant_sim.sensors.euler_to_quaternion:
+    the convention of MAVLink ODOMETRY.q), body velocity over ground, body rates and the
+    specific force of :func:`specific_force`.
+
+    One compiled call for the whole fleet: the plant sends these every control period, and
+    building them in Python from (N, 3) slices cost more than the integration (issue 5).
+    """
+    f = specific_force(states, cmd, params, current_ned)
+    n = states.shape[0]
+    out = np.empty((n, NAV_SIZE))
+    for i in range(n):
+        x = states[i]
+        qw, qx, qy, qz = euler_to_quaternion(x[IPHI], x[ITHETA], x[IPSI])
+        out[i, 0], out[i, 1], out[i, 2] = x[IX], x[IY], x[IZ]
+        out[i, 3], out[i, 4], out[i, 5], out[i, 6] = qw, qx, qy, qz
+        out[i, 7], out[i, 8], out[i, 9] = x[IU], x[IV], x[IW]
+        out[i, 10], out[i, 11], out[i, 12] = x[IP], x[IQ], x[IR]
+        out[i, 13], out[i, 14], out[i, 15] = f[i, 0], f[i, 1], f[i, 2]
+    return out
 
 
 @njit(cache=True)

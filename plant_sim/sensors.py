@@ -9,17 +9,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 
+@njit(cache=True)  # also called per vehicle inside plant_sim.dynamics.navigation_rows
 def euler_to_quaternion(phi: ArrayLike, theta: ArrayLike,
                         psi: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Unit quaternion (w, x, y, z) of the body -> NED rotation R = Rz(psi) Ry(theta) Rx(phi).
 
     This is the ZYX convention of plant_sim.dynamics and of MAVLink ODOMETRY.q
     (ATTITUDE_QUATERNION likewise).
-    Works elementwise on scalars or arrays. No sign normalization is applied (q and -q are the
-    same rotation).
+    Works elementwise on scalars or arrays (compiled per argument type on first use). No sign
+    normalization is applied (q and -q are the same rotation).
     """
     hp, ht, hs = np.multiply(phi, 0.5), np.multiply(theta, 0.5), np.multiply(psi, 0.5)
     cp, sp = np.cos(hp), np.sin(hp)

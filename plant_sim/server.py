@@ -105,10 +105,10 @@ class PlantServer:
     # ------------------------------------------------------------------ I/O
     def _send_state(self) -> None:
         t_us = self.t_us
-        for p, sample in zip(self.ports, self.world.sensor_samples(t_us), strict=True):
+        for p, row in zip(self.ports, self.world.navigation(), strict=True):
             if p.addr is not None:
                 try:
-                    p.sock.sendto(p.framer.sensors(sample), p.addr)
+                    p.sock.sendto(p.framer.state(t_us, row), p.addr)
                 except OSError as e:
                     self.log.debug("send to vehicle %d failed: %s", p.sysid, e)
 

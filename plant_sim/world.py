@@ -10,16 +10,12 @@ import math
 
 import numpy as np
 
-from autopilot.navigation import euler_to_quat
 from autopilot.path import Path
 from comms.hil import SensorSample
 from plant_sim import dynamics as dyn
 from plant_sim.remus100 import params_to_array, remus100
 from plant_sim.scenario import Scenario
 from plant_sim.sensors import SensorNoise, euler_to_quaternion
-
-# sensor_samples reads states row by row as plain lists: x y z, phi theta psi, u v w, p q r.
-assert (dyn.IX, dyn.IPHI, dyn.IU, dyn.IP) == (0, 3, 6, 9), "state layout changed"
 
 
 def initial_states(sc: Scenario) -> np.ndarray:
@@ -88,24 +84,23 @@ class World:
     def advance(self, dt: float) -> None:
         dyn.step_fleet(self.states, self.cmd, dt, self.params, self.current)
 
-    def sensor_samples(self, t_us: int) -> list[SensorSample]:
-        """Every vehicle's ideal navigation solution at ``t_us`` (noise added if enabled)."""
-        st = self.states
-        acc = dyn.specific_force(st, self.cmd, self.params, self.current)
+    def navigation(self) -> list[list[float]]:
+        """Every vehicle's ideal navigation solution now, as rows of plain floats in
+        comms.hil.SensorSample.from_row's order (noise added if enabled)."""
         if self.noise.enabled:
-            return self._noisy_samples(t_us, acc)
-        # Plain floats: numpy on (N, 3) slices costs more than the arithmetic (N is small).
-        return [SensorSample(t_us, (x[0], x[1], x[2]), euler_to_quat(x[3], x[4], x[5]),
-                             (x[6], x[7], x[8]), (x[9], x[10], x[11]), (a[0], a[1], a[2]))
-                for x, a in zip(st.tolist(), acc.tolist(), strict=True)]
+            return self._noisy_navigation()
+        return dyn.navigation_rows(self.states, self.cmd, self.params, self.current).tolist()
 
-    def _noisy_samples(self, t_us: int, acc: np.ndarray) -> list[SensorSample]:
+    def sensor_samples(self, t_us: int) -> list[SensorSample]:
+        """Every vehicle's navigation solution at ``t_us`` as sensor samples."""
+        return [SensorSample.from_row(t_us, r) for r in self.navigation()]
+
+    def _noisy_navigation(self) -> list[list[float]]:
         # The noise stream depends on the shapes of SensorNoise.apply's calls: keep them (N, 3).
         st = self.states
+        acc = dyn.specific_force(st, self.cmd, self.params, self.current)
         pos, vel, att, rates, acc = self.noise.apply(
             st[:, dyn.IX:dyn.IZ + 1], st[:, dyn.IU:dyn.IW + 1], st[:, dyn.IPHI:dyn.IPSI + 1],
             st[:, dyn.IP:dyn.IR + 1], acc)
-        quat = np.asarray(euler_to_quaternion(att[:, 0], att[:, 1], att[:, 2])).reshape(4, -1).T
-        return [SensorSample(t_us, tuple(p), tuple(q), tuple(v), tuple(w), tuple(a))
-                for p, q, v, w, a in zip(pos.tolist(), quat.tolist(), vel.tolist(),
-                                         rates.tolist(), acc.tolist(), strict=True)]
+        quat = np.column_stack(euler_to_quaternion(att[:, 0], att[:, 1], att[:, 2]))
+        return np.hstack((pos, quat, vel, rates, acc)).tolist()

@@ -10,7 +10,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from comms import hil
+from comms import hil, mavudp
 
 _COV = [math.nan] + [0.0] * 20
 
@@ -198,6 +198,11 @@ def test_world_command_mapping_agrees_with_the_actuator_model():
 def _random_message(cls: type, rng: random.Random) -> mavlink2.MAVLink_message:
     """An instance of ``cls`` with random field values of the right types (some zero, so
     trailing-zero truncation is exercised)."""
+    return cls(*_random_args(cls, rng))
+
+
+def _random_args(cls: type, rng: random.Random) -> list[object]:
+    """Random constructor arguments of ``cls`` (declaration order), see _random_message."""
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     args = []
     for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
@@ -219,7 +224,7 @@ def _random_message(cls: type, rng: random.Random) -> mavlink2.MAVLink_message:
             args.append([value() for _ in range(n)])
         else:
             args.append(value())
-    return cls(*args)
+    return args
 
 
 def test_mavframe_frames_every_common_message_like_pymavlink() -> None:
@@ -241,6 +246,46 @@ def test_mavframe_frames_every_common_message_like_pymavlink() -> None:
             assert msg.pack(mav) == want  # still packs through pymavlink afterwards
             checked += 1
     assert checked >= 3 * 200  # the common dialect has ~230 messages
+
+
+def test_mavframe_encoder_serializes_like_pymavlink() -> None:
+    """comms.mavframe.Encoder (the telemetry streams) gives pymavlink's payload for every
+    message of the common dialect without array fields, and refuses the others; framed by the
+    GCS link, the bytes are pymavlink's, and signed, a keyed receiver takes the same fields."""
+    from autopilot.gcs_link import GcsLink
+    from comms import mavframe
+
+    class _Sock:
+        def sendto(self, data: bytes, addr: object) -> None: ...
+
+    key = bytes(range(32))
+    plain = GcsLink(4, _Sock(), None, lambda link: None, None)  # type: ignore[arg-type]
+    signed = GcsLink(4, _Sock(), None, lambda link: None, None, key=key)  # type: ignore[arg-type]
+    ref = mavlink2.MAVLink(None, srcSystem=4, srcComponent=1)
+    rx = mavudp.new_mavlink(200, 1, key)
+    rng = random.Random(8)
+    checked = refused = 0
+    for cls in mavlink2.mavlink_map.values():
+        if any(n != 1 for n in cls.lengths):
+            with pytest.raises(ValueError, match="array fields"):
+                mavframe.Encoder(cls)
+            refused += 1
+            continue
+        encode = mavframe.Encoder(cls)
+        for _ in range(3):
+            args = _random_args(cls, rng)
+            packed = encode(*args)
+            assert packed.payload == mavframe.payload_of(cls(*args)), cls.__name__
+            ref.seq = plain.mav.seq
+            want_bytes = cls(*args).pack(ref)
+            assert plain.pack(packed) == want_bytes, cls.__name__
+            got = [m for m in rx.parse_buffer(signed.pack(packed)) or [] if not mavudp.is_bad(m)]
+            assert len(got) == 1 and got[0]._signed, cls.__name__
+            (want,) = mavlink2.MAVLink(None).parse_buffer(want_bytes)  # the wire's values
+            for name in cls.fieldnames:
+                assert _same(getattr(got[0], name), getattr(want, name)), (cls.__name__, name)
+            checked += 1
+    assert checked >= 3 * 140 and refused >= 20  # 145 and 65 in pymavlink 2.4.50
 
 
 def _same(a: object, b: object) -> bool:

@@ -21,6 +21,26 @@ def test_paper_layout_on_two_cpus() -> None:
     assert p.gcs == {1}
 
 
+def test_spin_budgets_follow_the_layout() -> None:
+    """The autopilot beside the plant never polls; in a small fleet the others poll 1 ms, in a
+    bigger one they keep the autopilot's default (None)."""
+    p = placement.plan([0, 1], [1, 2, 3])
+    assert p is not None
+    assert p.spin == {1: placement.SMALL_FLEET_SPIN, 2: placement.SMALL_FLEET_SPIN, 3: 0.0}
+    big = placement.plan([0, 1], list(range(1, 11)))
+    assert big is not None
+    for j, cpus in big.autopilots.items():
+        assert big.spin[j] == (0.0 if cpus == big.plant else None)
+
+
+def test_autopilot_refuses_a_bad_spin_budget() -> None:
+    for bad in ("-1", "nan", "inf"):
+        res = subprocess.run([sys.executable, "-m", "autopilot", "--sysid", "1", "--spin-us", bad],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2, res.stderr
+        assert "--spin-us must be a finite number >= 0" in res.stderr
+
+
 @pytest.mark.parametrize("cpus", [[0, 1], [2, 5], [0, 1, 2, 3], list(range(8))])
 @pytest.mark.parametrize("n", [1, 2, 3, 10, 30])
 def test_loads_are_balanced(cpus: list[int], n: int) -> None:
