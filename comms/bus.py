@@ -27,11 +27,14 @@ and connection retries every 0.1 s up to 1 s, so the start order of the vehicles
 With a ``router`` endpoint the session is a client of that router instead (vehicles on several
 hosts).
 
-Threading: Zenoh calls the subscriber callbacks on its own thread. They only append
-(sender, bytes, wall time) to a deque (appends are atomic under the GIL) and never call Zenoh or
-block, since a blocking callback stalls delivery; the control loop takes them with :meth:`drain`.
-The linkage-row queryable's callback only replies with the bytes the control loop last stored
-(one reference, replaced whole), which is what a Zenoh queryable callback is for.
+Threading: the samples wait in each neighbour subscriber's Zenoh ring channel (``maxlen``
+newest kept) until the control loop polls them with :meth:`drain`, once a step: no Python runs
+on Zenoh's receive threads for a sample. A Python callback there had to take the GIL from the
+control loop for every sample (~30 us of CPU each on the bench machine; paper mission, runs
+alternated: 46.1-47.1x with callbacks, 46.6-49.6x polled, issue 5). The liveliness callbacks
+(rare) append to a deque and never call Zenoh or block, since a blocking callback stalls
+delivery. The linkage-row queryable's callback only replies with the bytes the control loop last
+stored (one reference, replaced whole), which is what a Zenoh queryable callback is for.
 
 Pitfalls measured with zenoh 1.10.2: a Python-callback subscriber runs in a non-daemon Python
 thread, so a process that exits without closing its session hangs at exit (an atexit hook is too
@@ -116,15 +119,14 @@ class FormationBus:
         self.sysid = sysid
         self.neighbours = tuple(sorted(set(neighbours) - {sysid}))
         self._config = session_config(listen, connect, router)
-        self._samples: deque[tuple[int, bytes, float]] = deque(maxlen=maxlen)
+        self._maxlen = maxlen  # samples kept per neighbour between two drain() calls
         self._events: deque[LivelinessEvent] = deque(maxlen=maxlen)
         self._alive: set[int] = set()
         self._alive_lock = threading.Lock()
-        self.overflow = 0  # samples dropped because drain() was not called for maxlen samples
         self._session: zenoh.Session | None = None
         self._publisher: zenoh.Publisher | None = None
         self._keep: list[object] = []  # the liveliness token: alive as long as the session
-        self._subs: dict[int, tuple[object, object]] = {}  # neighbour -> its two subscribers
+        self._subs: dict[int, tuple[zenoh.Subscriber, object]] = {}  # neighbour -> samples, tokens
         self._gamma_payload = encode_gamma_row({})  # replaced whole, read by the Zenoh thread
         self.bad_rows = 0  # linkage-row replies that did not decode
 
@@ -150,7 +152,8 @@ class FormationBus:
     def _subscribe(self, i: int) -> None:
         assert self._session is not None
         self._subs[i] = (
-            self._session.declare_subscriber(along_key(self.fleet, i), self._sample_callback(i)),
+            self._session.declare_subscriber(along_key(self.fleet, i),
+                                             zenoh.handlers.RingChannel(self._maxlen)),
             self._session.liveliness().declare_subscriber(
                 alive_key(self.fleet, i), self._liveliness_callback(i), history=True),
         )
@@ -192,17 +195,6 @@ class FormationBus:
         self.close()
 
     # -- callbacks (Zenoh thread: append only) ---------------------------------------------
-    def _sample_callback(self, sender: int):
-        samples = self._samples
-        maxlen = samples.maxlen
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            if len(samples) == maxlen:
-                self.overflow += 1
-            samples.append((sender, sample.payload.to_bytes(), time.monotonic()))
-
-        return on_sample
-
     def _liveliness_callback(self, sender: int):
         events = self._events
 
@@ -263,8 +255,14 @@ class FormationBus:
                 return out
 
     def drain(self) -> list[tuple[int, bytes, float]]:
-        """Every (sender, payload, wall time of reception) received since the last call."""
-        return self._take(self._samples)
+        """Every (sender, payload, wall time of the drain) received since the last call, each
+        sender's in its publication order (Zenoh keeps a publisher's order)."""
+        out = []
+        now = time.monotonic()
+        for sender, (sub, _liveliness) in self._subs.items():
+            while (sample := sub.try_recv()) is not None:
+                out.append((sender, sample.payload.to_bytes(), now))
+        return out
 
     def drain_events(self) -> list[LivelinessEvent]:
         """Every liveliness change of the neighbours since the last call."""

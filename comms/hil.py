@@ -209,14 +209,16 @@ def unframe(data: bytes) -> list[tuple[int, int, int, bytes]] | None:
 
 def decode_sensors(data: bytes) -> SensorSample | None:
     """The sample of one ODOMETRY + HIGHRES_IMU datagram of the same instant, else None."""
-    frames = unframe(data)
-    if frames is None or len(frames) != 2:
+    spans = mavframe.frame_spans_of(data, _HOT)
+    if spans is None or len(spans) != 2:
         return None
-    (odo_id, _, _, odo), (imu_id, _, _, imu) = frames
+    (odo_start, odo_end, odo_id), (imu_start, imu_end, imu_id) = spans
     if odo_id != ODOMETRY_ID or imu_id != HIGHRES_IMU_ID:
         return None
-    t, x, y, z, qw, qx, qy, qz, u, v, w, p, q, r = _ODO_HEAD.unpack_from(odo)
-    t_imu, fx, fy, fz = _IMU_HEAD.unpack_from(imu)[:4]
+    # Only the heads are read: unpacked in place (no payload copies, issue 5).
+    t, x, y, z, qw, qx, qy, qz, u, v, w, p, q, r = mavframe.unpack_head(
+        _ODO_HEAD, data, odo_start, odo_end)
+    t_imu, fx, fy, fz = mavframe.unpack_head(_IMU_HEAD, data, imu_start, imu_end)[:4]
     if t_imu != t:
         return None
     return SensorSample(t, (x, y, z), (qw, qx, qy, qz), (u, v, w), (p, q, r), (fx, fy, fz))

@@ -107,8 +107,8 @@ def frame_message(msg: mavlink2.MAVLink_message, seq: int, sysid: int, compid: i
     return frame(seq, sysid, compid, msg.get_msgId(), bytes((msg.crc_extra,)), payload_of(msg))
 
 
-def _scan(data: bytes, known: dict[int, tuple[bytes, int]]
-          ) -> list[tuple[int, int, int]] | None:
+def frame_spans_of(data: bytes, known: dict[int, tuple[bytes, int]]
+                   ) -> list[tuple[int, int, int]] | None:
     """(start, end, msg_id) of every frame of ``data``; None unless it is nothing but whole,
     CRC-valid, unsigned MAVLink 2 frames of the ids in ``known`` (see :func:`unframe`)."""
     out = []
@@ -137,11 +137,19 @@ def unframe(data: bytes, known: dict[int, tuple[bytes, int]]
     None unless ``data`` is one or more whole, CRC-valid, unsigned MAVLink 2 frames of those
     ids (the caller then falls back on pymavlink's parser).
     """
-    frames = _scan(data, known)
+    frames = frame_spans_of(data, known)
     if frames is None:
         return None
     return [(msg_id, data[i + 5], data[i + 6], _padded(data, i, end, known[msg_id][1]))
             for i, end, msg_id in frames]
+
+
+def unpack_head(head: struct.Struct, data: bytes, start: int, end: int) -> tuple:
+    """The first ``head.size`` bytes of the payload of the frame ``data[start:end]``, unpacked
+    in place unless the frame's trailing-zero cut reached into them."""
+    if end - CRC_LEN - start - HEADER_LEN >= head.size:
+        return head.unpack_from(data, start + HEADER_LEN)
+    return head.unpack_from(_padded(data, start, end, head.size))
 
 
 def _padded(data: bytes, start: int, end: int, full: int) -> bytes:
@@ -183,7 +191,7 @@ def _message(msg_id: int, payload: bytes) -> mavlink2.MAVLink_message:
 def frame_spans(data: bytes) -> list[tuple[int, int, int]] | None:
     """(start, end, msg_id) of every frame of ``data``, or None unless the datagram is nothing
     but whole, CRC-valid, unsigned MAVLink 2 frames of messages of the dialect."""
-    return _scan(data, _ALL)
+    return frame_spans_of(data, _ALL)
 
 
 def decode_frame(data: bytes, start: int, end: int, msg_id: int) -> mavlink2.MAVLink_message:

@@ -126,6 +126,8 @@ class PlantServer:
         comms.hil.wait_readable) and take in every one waiting."""
         # select() rather than epoll/poll: microsecond timeouts (the others round up to whole
         # milliseconds), which the real-time mode's deadlines need.
+        missing = self._missing
+        waiting = bool(missing)  # for answers (lockstep, real time), not while held at t = 0
         for sock in hil.wait_readable(self._socks, timeout, spin):
             p = self._by_sock[sock]
             for _ in range(MAX_DATAGRAMS_PER_SOCKET):
@@ -136,6 +138,10 @@ class PlantServer:
                 except OSError:
                     break
                 self._take(p, data, addr)
+                if waiting and p.index not in missing:
+                    # Its answer is in: the next select() reports anything else waiting, and
+                    # the cycle does not pay a failing recvfrom per vehicle (issue 5).
+                    break
 
     def _take(self, p: Port, data: bytes, addr: tuple[str, int]) -> None:
         fast = hil.decode_actuators_datagram(data)

@@ -70,6 +70,22 @@ def test_sensor_datagram_edge_values_match_pymavlink():
         assert framer.sensors(s) == _pymavlink_sensors(ref, s)
 
 
+def test_decoder_reads_heads_cut_by_trailing_zero_truncation():
+    """Another sender's HIGHRES_IMU with zero rates and no fields_updated: MAVLink 2 cuts its
+    payload into the part the decoder reads in place, which then reads as zeros."""
+    mav = hil.new_mavlink(hil.PLANT_SYSID, hil.PLANT_COMPID)
+    s = hil.SensorSample(40_000, (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0), (1.5, 0.0, 0.0),
+                         (0.0, 0.0, 0.0), (0.5, 0.0, 0.0))
+    odo = mav.odometry_encode(
+        s.time_usec, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
+        *s.pos, list(s.quat), *s.vel_body, *s.rates, _COV, _COV).pack(mav)
+    imu = mav.highres_imu_encode(s.time_usec, *s.specific_force, *s.rates,
+                                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0).pack(mav)
+    assert imu[1] < 12 + 12  # the payload length: time_usec and xacc only
+    got = hil.decode_sensors(odo + imu)
+    assert got == s
+
+
 @pytest.mark.parametrize("mode", [0, 1, hil.ARMED_AUTO | 1])
 def test_actuator_frame_matches_pymavlink_byte_for_byte(mode):
     rng = random.Random(mode)

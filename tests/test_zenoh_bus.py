@@ -86,6 +86,29 @@ def test_three_peers_exchange_samples():
     assert all(bus.closed for bus in buses.values())
 
 
+def test_drain_keeps_each_senders_order_and_the_newest_maxlen():
+    """Samples wait in the subscriber's ring until drained: in publication order, and past
+    ``maxlen`` undrained ones the oldest go (the control loop drains every step)."""
+    port = free_port()
+    rx = FormationBus("order", 1, {2}, listen=[endpoint(port)], maxlen=4)
+    tx = FormationBus("order", 2, {1}, connect=[endpoint(port)])
+    try:
+        rx.open()
+        tx.open()
+        assert rx.wait_for_neighbours(5.0) and tx.wait_for_neighbours(5.0)
+        for seq in range(3):
+            tx.publish(encode(seq, 10 * seq, float(seq), ORIGIN))
+        got = collect({"rx": rx}, expected=3)["rx"]
+        assert [(s, decode(d).seq) for s, d, _t in got] == [(2, 0), (2, 1), (2, 2)]
+        for seq in range(3, 13):
+            tx.publish(encode(seq, 10 * seq, float(seq), ORIGIN))
+        time.sleep(0.3)  # all ten arrive before the one drain
+        assert [decode(d).seq for _s, d, _t in rx.drain()] == [9, 10, 11, 12]
+    finally:
+        tx.close()
+        rx.close()
+
+
 def test_fleet_names_isolate_two_groups():
     port = free_port()
     hub = FormationBus("red", 1, [2], listen=[endpoint(port)])
