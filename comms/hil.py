@@ -48,8 +48,10 @@ each: plant only 36.7-37.4x, plant and autopilots (0.5 ms) 40.3-40.5x; 5, 6 and 
 9.6-9.7x with them (their samples come more than 0.5 ms apart there, so they hardly spin); a
 1 ms autopilot budget cost 10 vehicles 10 % (8.4-8.9x against 9.7-10.0x), as it made them
 spin while the others needed the CPU.
-``SITL_SPIN_US`` in the environment sets one budget (microseconds) for every process; 0 turns
-spinning off (gcs_tools.sweep does so when it runs several missions at once).
+``mission.py`` sets each autopilot's budget from its CPU layout (``autopilot --spin-us``,
+gcs_tools/placement.py: 0 beside the plant, 1 ms on the other CPUs in a small fleet, measured
+there). ``SITL_SPIN_US`` in the environment sets one budget (microseconds) for every process
+instead; 0 turns spinning off (gcs_tools.sweep does so when it runs several missions at once).
 """
 
 from __future__ import annotations
