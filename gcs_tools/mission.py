@@ -258,6 +258,7 @@ class Run:
         self.restarts: dict[int, int] = {}  # --on-loss restart: restarts per vehicle
         self.placement: placement.Placement | None = None  # CPUs of the processes, if pinned
         self._own_cpus: frozenset[int] | None = None  # this process's CPUs before pinning
+        self._layout_fd: int | None = None  # placement.claim_layout's hold, during the run
         self.key = (load_signing_key(options.signing_key)
                     if options.signing_key is not None else None)
         self.state = LiveState(scenario.ids)
@@ -314,7 +315,12 @@ class Run:
 
     def start_processes(self, procs: ProcessGroup) -> None:
         if self.options.pin:
-            self.placement = placement.plan(placement.available_cpus(), self.scenario.ids)
+            self._layout_fd = placement.claim_layout()
+            if self._layout_fd is None:
+                self.say("another pinned SITL run holds this machine's CPU layout: running "
+                         "unpinned (--no-pin)")
+            else:
+                self.placement = placement.plan(placement.available_cpus(), self.scenario.ids)
         if self.placement is not None:
             self._own_cpus = frozenset(os.sched_getaffinity(0))
             self._pin(os.getpid(), self.placement.gcs, "ground station")
@@ -341,10 +347,14 @@ class Run:
             self._pin(proc.pid, self.placement.autopilots[sysid], proc.name)
 
     def _unpin_self(self) -> None:
-        """This process's CPUs as before the run (a caller, e.g. a test runner, goes on)."""
+        """This process's CPUs as before the run (a caller, e.g. a test runner, goes on), and
+        the machine's CPU layout free for the next run."""
         if self._own_cpus is not None:
             placement.pin(os.getpid(), self._own_cpus)
             self._own_cpus = None
+        if self._layout_fd is not None and self._layout_fd >= 0:
+            os.close(self._layout_fd)
+        self._layout_fd = None
 
     def _pin(self, pid: int, cpus: frozenset[int], what: str) -> None:
         problem = placement.pin(pid, cpus)
@@ -806,7 +816,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                     help="do not pin the plant, the autopilots and this script to CPUs (by "
                     "default each gets its CPUs, gcs_tools/placement.py: about a fifth faster "
                     "on 2 cores); use it when other work shares the machine (the sweep does for "
-                    "parallel runs)")
+                    "parallel runs; a run started while another pinned run goes on runs unpinned "
+                    "by itself)")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     ap.add_argument("--quiet", action="store_true", help="no progress or summary, errors only")
     ap.add_argument("--json", action="store_true",

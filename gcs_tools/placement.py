@@ -28,14 +28,22 @@ the others 0.5 ms 45.0-47.0x, 1 ms 47.5-48.1x, 2 / 5 ms 47.2-48.2x; the two othe
 at 10.7x with it, 10.2-10.4x with the small-fleet rule at 0.5 ms and 9.5-9.9x at 1 ms.
 
 Pinning is for a machine that runs one SITL: ``gcs_tools.sweep`` turns it off for parallel
-runs (``mission.py --no-pin``), which the scheduler then spreads over the CPUs.
+runs (``mission.py --no-pin``), which the scheduler then spreads over the CPUs. Two runs started
+by hand at once would both put their plant on the first CPU, so a pinned run first claims the
+layout (:func:`claim_layout`: a lock the kernel drops when the holder exits, however it exits);
+a run that finds it claimed runs unpinned and says so.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+
+LAYOUT_LOCK = "auv-formation-sitl-cpu-layout.lock"
 
 
 @dataclass(frozen=True)
@@ -91,3 +99,23 @@ def pin(pid: int, cpus: frozenset[int]) -> str | None:
     except OSError as e:  # e.g. a thread that just ended, or a process already gone
         return str(e)
     return None
+
+
+def claim_layout(directory: str | None = None) -> int | None:
+    """Claim this machine's CPU layout for one run: a file descriptor holding an exclusive lock
+    on ``LAYOUT_LOCK`` in ``directory`` (default: the temporary directory, shared by every user
+    of the machine), or None if another run holds it. Close the descriptor to release it early.
+    A lock file that cannot be opened (permissions, read-only directory) claims nothing and
+    refuses nothing: the caller pins as before (-1 is returned, nothing to close)."""
+    path = Path(directory or tempfile.gettempdir()) / LAYOUT_LOCK
+    try:
+        # Read-only is enough for flock, so a file another user created works too.
+        fd = os.open(path, os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    except OSError:
+        return -1
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:  # BlockingIOError: held by another run
+        os.close(fd)
+        return None
+    return fd

@@ -663,6 +663,29 @@ def _run(tmp_path: Path, launcher: FakeLauncher, run_cls: type[Run] = Run, **opt
 
 
 @pytest.mark.e2e
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to pin")
+def test_a_run_beside_a_pinned_run_is_not_pinned(tmp_path: Path) -> None:
+    """While another run holds the machine's CPU layout (here: this test, or another suite's
+    pinned run), a pinned run leaves its processes on every CPU and says why; after the run
+    the layout is free again."""
+    own_cpus = sorted(os.sched_getaffinity(0))
+    held = placement.claim_layout()
+    assert held != -1, "the temporary directory takes no lock file"
+    try:
+        run = _run(tmp_path, FakeLauncher(tmp_path / "flags"))
+        assert run.execute() == EXIT_OK
+    finally:
+        if held is not None:
+            os.close(held)
+    log_text = (tmp_path / "run" / "mission.log").read_text()
+    assert "holds this machine's CPU layout: running unpinned" in log_text
+    assert "pinned to CPU" not in log_text
+    for j in (1, 2):
+        assert json.loads((tmp_path / "flags" / f"state-{j}.json").read_text())["cpus"] == own_cpus
+    assert run._layout_fd is None  # nothing held, nothing left to release
+
+
+@pytest.mark.e2e
 def test_run_completes_with_stand_ins(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -690,8 +713,12 @@ def test_run_completes_with_stand_ins(
     assert state["mission"] == [[0.0, 0.0, 50.0], [3000.0, 0.0, 50.0]]
     assert state["params"]["FORM_DY"] == 10.0 and state["params"]["FORM_G_2"] == 4.0
     assert state["armed"] is True
+    # Each vehicle's process ran on the CPUs gcs_tools.placement gave it, unless another pinned
+    # run on this machine (a second test suite) held the layout: then on all of ours.
     plan = placement.plan(sorted(own_cpus), [1, 2])
-    for j in (1, 2):  # each vehicle's process ran on the CPUs gcs_tools.placement gave it
+    if "holds this machine's CPU layout" in text:
+        plan = None
+    for j in (1, 2):
         cpus = json.loads((tmp_path / "flags" / f"state-{j}.json").read_text())["cpus"]
         assert cpus == (sorted(plan.autopilots[j]) if plan else sorted(own_cpus))
     tlog = mavutil.mavlink_connection(str(out / "telemetry.tlog"))

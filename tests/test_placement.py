@@ -60,6 +60,35 @@ def test_loads_are_balanced(cpus: list[int], n: int) -> None:
     assert plant_cpu not in p.autopilots[1]
 
 
+def test_one_run_at_a_time_claims_the_layout(tmp_path) -> None:
+    """The claim is exclusive across processes, and free again once its holder closes it or
+    exits (even killed)."""
+    first = placement.claim_layout(str(tmp_path))
+    assert first is not None and first >= 0
+    assert placement.claim_layout(str(tmp_path)) is None
+    os.close(first)
+    again = placement.claim_layout(str(tmp_path))
+    assert again is not None and again >= 0
+    os.close(again)
+    code = ("import sys, time; from gcs_tools import placement\n"
+            f"fd = placement.claim_layout({str(tmp_path)!r}); print(fd is not None, flush=True)\n"
+            "time.sleep(60)\n")
+    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "True"
+        assert placement.claim_layout(str(tmp_path)) is None
+    finally:
+        holder.kill()
+        holder.wait(timeout=10)
+    fd = placement.claim_layout(str(tmp_path))
+    assert fd is not None and fd >= 0
+    os.close(fd)
+
+
+def test_an_unusable_lock_directory_claims_and_refuses_nothing(tmp_path) -> None:
+    assert placement.claim_layout(str(tmp_path / "no" / "such" / "dir")) == -1
+
+
 def test_one_cpu_places_nothing() -> None:
     assert placement.plan([3], [1, 2, 3]) is None
     assert placement.plan([], [1]) is None
