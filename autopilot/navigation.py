@@ -57,19 +57,6 @@ def rotation_to_euler(rot: Sequence[Sequence[float]]) -> Vec3:
     return phi, theta, wrap_pi(psi)
 
 
-def euler_to_quat(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) body->NED of ZYX Euler angles."""
-    cf, sf = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cp, sp = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (
-        cf * ct * cp + sf * st * sp,
-        sf * ct * cp - cf * st * sp,
-        cf * st * cp + sf * ct * sp,
-        cf * ct * sp - sf * st * cp,
-    )
-
-
 def wrap_pi(angle: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     a = math.remainder(angle, math.tau)

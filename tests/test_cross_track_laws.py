@@ -32,7 +32,6 @@ from autopilot.cross_track import (
 )
 from autopilot.guidance import los_angles
 from autopilot.navigation import (
-    euler_to_quat,
     euler_to_rotation,
     nav_from_sensors,
     quat_to_rotation,
@@ -41,6 +40,7 @@ from autopilot.navigation import (
 )
 from autopilot.nominal_model import NominalModel
 from autopilot.path import Path, PathTracker
+from plant_sim.sensors import euler_to_quaternion as euler_to_quat  # what the plant sends
 
 MODEL = NominalModel()
 GAINS = CrossTrackGains()
