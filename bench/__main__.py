@@ -19,7 +19,8 @@ maximum):
   gcs_tools.placement); ``pinned_speedup`` = paper-nopin wall / paper wall.
 * ``paper-spin`` and ``paper-nospin`` (not in the default set): ``paper`` with
   ``SITL_SPIN_US=1000`` (every process busy-waits up to 1 ms, comms.hil.wait_readable) and
-  with ``SITL_SPIN_US=0`` (none does; by default the plant up to 1 ms, the autopilots 0.5 ms).
+  with ``SITL_SPIN_US=0`` (none does; by default the plant up to 1 ms, the autopilots as
+  gcs_tools.placement sets them: 0 beside the plant, 1 ms elsewhere in a small fleet).
 * ``realtime``: N = 30 in real-time mode (``--realtime``, 100 Hz) for ``--rt-duration`` s:
   fraction of vehicle-cycles whose answer missed its period, and the lateness of the cycle
   starts against their schedule (jitter).
