@@ -1,0 +1,1 @@
+"""Faults and security: bad input, lost links, dead processes, fuzzing, signing, intruders."""

@@ -1,0 +1,73 @@
+"""Helpers for end-to-end tests: run gcs_tools/mission.py on a scenario, for real.
+
+Every run uses free ports (``--ports auto``) and its own fleet name, so two test runs on
+one machine do not collide; mission.py stops every process it started.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+from plant_sim.scenario import Scenario, load_scenario
+
+from gcs_tools.analysis import Track, load_tracks
+from tests.helpers import ROOT
+
+SCENARIOS = ROOT / "scenarios"
+
+
+def start_mission(tmp: Path, scenario: dict | Path,
+                  extra: list[str] | None = None) -> tuple[subprocess.Popen, Path]:
+    """Start mission.py on a scenario (a dict is written to a file first); (process, run dir)."""
+    if isinstance(scenario, dict):
+        src = tmp / "scenario.yaml"
+        src.write_text(yaml.safe_dump(scenario))
+    else:
+        src = scenario
+    out = tmp / "run"
+    cmd = [sys.executable, str(ROOT / "gcs_tools" / "mission.py"), str(src), "--out", str(out),
+           "--ports", "auto", "--quiet", *(extra or [])]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return proc, out
+
+
+def _logs(out: Path) -> str:
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(out.glob("*.log")))
+
+
+def autopilot_pid(proc: subprocess.Popen, sysid: int, scenario_name: str) -> int:
+    """The pid of vehicle ``sysid``'s autopilot started by the mission.py process ``proc``
+    (its fleet is ``<scenario name>-<mission.py pid>``)."""
+    pids = subprocess.run(
+        ["pgrep", "-f", f"autopilot --sysid {sysid} .*--fleet {scenario_name}-{proc.pid}"],
+        capture_output=True, text=True).stdout.split()
+    assert len(pids) == 1, pids
+    return int(pids[0])
+
+
+def finish_mission(proc: subprocess.Popen, out: Path, timeout: float = 600.0
+                   ) -> tuple[Path, Scenario, dict[int, Track]]:
+    """Wait for mission.py; on failure raise with its output and every process log."""
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(2)
+        stdout, stderr = proc.communicate(timeout=30)
+        raise AssertionError(f"mission.py did not finish in {timeout} s\n{_logs(out)}") from None
+    if proc.returncode != 0:
+        raise AssertionError(f"mission.py exited {proc.returncode}\nstdout:\n{stdout}\n"
+                             f"stderr:\n{stderr}\n{_logs(out)}")
+    sc = load_scenario(out / "scenario.yaml")
+    return out, sc, load_tracks(str(out / "telemetry.tlog"), sc)
+
+
+def run_mission(tmp: Path, scenario: dict | Path, timeout: float = 600.0,
+                extra: list[str] | None = None) -> tuple[Path, Scenario, dict[int, Track]]:
+    """Run a scenario end to end; return (run dir, resolved scenario, tracks from the tlog)."""
+    proc, out = start_mission(tmp, scenario, extra)
+    return finish_mission(proc, out, timeout)

@@ -1,0 +1,2 @@
+"""Laws and units: each law against its math, the plant's dynamics, the scenario loader,
+link models (no processes)."""

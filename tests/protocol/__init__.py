@@ -1,0 +1,1 @@
+"""MAVLink and Zenoh protocols: the real processes' GCS and plant links, codecs, interop."""

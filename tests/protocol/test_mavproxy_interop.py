@@ -1,0 +1,179 @@
+"""MAVProxy against a running autopilot (issue 4): it connects, lists and sets parameters
+(a refused value keeps the old one), loads a QGC WPL 110 waypoint file, reads it back
+(``wp save``), arms and starts the mission; the vehicle then follows the file's line at
+the FORM_UD MAVProxy set. Every figure comes from MAVProxy's own tlog, read with pymavlink.
+
+MAVProxy is an optional test dependency: ``.venv/bin/pip install --no-deps mavproxy==1.8.75``
+(not in pyproject: MAVProxy's ``mavproxy.py`` imports pyserial, which this project does not
+depend on; it uses pyserial only for serial links, so without pyserial the test gives it a
+stand-in ``serial`` module with the one name it refers to). Without MAVProxy the test is
+skipped. It takes about 15 s.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import queue
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from autopilot.geodesy import Origin
+from gcs_tools.waypoints import format_wpl, from_ned, read_wpl, to_ned
+from pymavlink import mavutil
+
+from autopilot.path import Path as MissionPath
+from autopilot.path import cross_track_errors
+from gcs_tools.fleet import Fleet
+
+pytestmark = [
+    pytest.mark.e2e,
+    pytest.mark.skipif(
+        importlib.util.find_spec("MAVProxy") is None,
+        reason="MAVProxy not installed (optional test dependency): "
+        ".venv/bin/pip install --no-deps mavproxy==1.8.75",
+    ),
+]
+ORIGIN = Origin(63.44, 10.40)
+# The file's line: north-east at 30 m, not the scenario's own path (north at 20 m).
+LINE = [(0.0, 0.0, 30.0), (1000.0, 1000.0, 30.0)]
+U_D = 1.7  # within (U_min + a, U_max - a) = (1.5, 2.0): (3.50)
+
+
+class Mavproxy:
+    """mavproxy.py driven through its stdin, its output read line by line."""
+
+    def __init__(self, port: int, cwd: Path) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        if importlib.util.find_spec("serial") is None:
+            stub = cwd / "stub" / "serial"
+            stub.mkdir(parents=True)
+            (stub / "__init__.py").write_text("class SerialException(Exception):\n    pass\n")
+            env["PYTHONPATH"] = os.pathsep.join([str(stub.parent), env.get("PYTHONPATH", "")])
+        script = Path(sys.executable).parent / "mavproxy.py"
+        self.proc = subprocess.Popen(
+            [sys.executable, str(script), f"--master=udpout:127.0.0.1:{port}",
+             f"--state-basedir={cwd}", "--default-modules=param,wp,cmdlong,arm,mode"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, cwd=cwd, env=env)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, pattern: str, timeout: float = 20.0) -> re.Match[str]:
+        """The first line from now on matching ``pattern``."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            self.seen.append(line)
+            if m := re.search(pattern, line):
+                return m
+        pytest.fail(f"MAVProxy never printed {pattern!r}; it said:\n" + "\n".join(self.seen))
+
+    def param(self, name: str, timeout: float = 10.0) -> float:
+        """``param show NAME``: the value in MAVProxy's table (the prompt may prefix it)."""
+        self.send(f"param show {name}")
+        return float(self.expect(rf"(?:^|> ){name}\s+(\S+)$", timeout).group(1))
+
+    def wait_param(self, name: str, value: float, timeout: float = 10.0) -> float:
+        """The value once MAVProxy's table holds ``value`` (a PARAM_SET is answered later)."""
+        deadline = time.monotonic() + timeout
+        while (got := self.param(name)) != pytest.approx(value) and time.monotonic() < deadline:
+            time.sleep(0.3)
+        return got
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.communicate("exit\n", timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def _positions(tlog: Path, sysid: int) -> tuple[np.ndarray, np.ndarray]:
+    rows = {}
+    log = mavutil.mavlink_connection(str(tlog))
+    while (m := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        if m.get_srcSystem() == sysid:
+            rows[m.time_boot_ms] = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+    t = np.array(sorted(rows)) / 1000.0
+    return t, np.array([rows[k] for k in sorted(rows)])
+
+
+def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
+    wp_file = tmp_path / "route.waypoints"
+    wp_file.write_text(format_wpl(from_ned(LINE, ORIGIN)))
+    scenario = tmp_path / "sc.yaml"
+    duration = 90.0
+    scenario.write_text(yaml.safe_dump({
+        "duration": duration, "origin": {"lat": ORIGIN.lat, "lon": ORIGIN.lon},
+        "path": [[0.0, 0.0, 20.0], [2000.0, 0.0, 20.0]], "speed": 2.0,
+        "vehicles": [{"id": 1, "start": {"cross_track": [0.0, 0.0], "u": 0.5}}],
+    }))  # fmt: skip
+    with Fleet(scenario, tmp_path / "fleet", ports="auto") as fleet:
+        mp = Mavproxy(fleet.gcs[1][1], tmp_path)
+        try:
+            mp.expect(r"Detected vehicle 1:1")
+            count = int(mp.expect(r"Received (\d+) parameters").group(1))
+            assert count == 45  # the whole table: FORM_*, FORM_G_1..32, CTL_*, LOS_, VEH_
+            assert mp.param("CTL_KPSI") == 3.5 and mp.param("FORM_UD") == 2.0
+            mp.send(f"param set FORM_UD {U_D}")
+            assert mp.wait_param("FORM_UD", U_D) == pytest.approx(U_D)
+            mp.send("param set FORM_UD 50")  # outside (0, 10]: refused with the reason
+            mp.expect(r"Param refused: FORM_UD: 50 outside \(0, 10\]")
+            mp.expect(r"Failed to set FORM_UD to 50")  # MAVProxy saw the old value come back
+            mp.send("param fetch FORM_UD")
+            assert mp.wait_param("FORM_UD", U_D) == pytest.approx(U_D)
+
+            mp.send(f"wp load {wp_file}")
+            mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
+            mp.send(f"wp save {tmp_path / 'back.waypoints'}")
+            mp.expect(r"Saved 2 waypoints to ")
+            sent, back = read_wpl(wp_file), read_wpl(tmp_path / "back.waypoints")
+            assert [(i.frame, i.command) for i in back] == [(i.frame, i.command) for i in sent]
+            assert np.allclose(to_ned(back, ORIGIN), LINE, atol=0.02)  # 1e-7 deg: about 1 cm
+
+            mp.send("arm throttle")
+            mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+            mp.send("long MISSION_START 0 0")
+            mp.expect(r"MISSION_START: ACCEPTED")
+            assert fleet.plant is not None
+            fleet.plant.popen.wait(timeout=120)  # lockstep: the plant exits at the duration
+            fleet.check()
+            # MAVProxy may still be working through the last seconds of telemetry.
+            mp.send("status")
+            mp.expect(r"Counters: MasterIn")
+            time.sleep(1.0)
+        finally:
+            mp.close()
+    t, s = _positions(tmp_path / "mav.tlog", 1)
+    assert t[-1] >= duration - 2.0
+    path = MissionPath(LINE)
+    errs = cross_track_errors(path, (0.0, 0.0, 0.0), s[:, :3])
+    e = np.hypot([x.e_y for x in errs], [x.e_z for x in errs])
+    assert e[0] == pytest.approx(10.0, abs=0.5)  # started on the scenario's path, 10 m above
+    late = t >= duration - 20.0
+    assert np.max(e[late]) < 0.5  # on the file's line
+    along = s[late, 3:5] @ np.array([1.0, 1.0]) / np.sqrt(2.0)
+    assert np.mean(along) == pytest.approx(U_D, abs=0.03)  # at the FORM_UD MAVProxy set

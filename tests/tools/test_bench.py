@@ -1,0 +1,151 @@
+"""The benchmark's parts: the in-process closed loop (plant_sim.inprocess), the generated
+formations, the process monitor and the transport case (bench/)."""
+
+# ruff: noqa: E402 - bench/ is a folder of the repository, not an installed package
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from plant_sim.inprocess import InProcessLoop, quantize_sample
+from plant_sim.scenario import load_scenario, parse_scenario
+
+from bench.procmon import ProcessMonitor, kind_of
+from bench.scenarios import formation
+from comms.hil import SensorSample
+from tests.helpers import ROOT
+
+
+def test_inprocess_loop_closes_the_loop_like_the_sitl():
+    """The paper's scenario for 40 s in one process: the same laws bring every vehicle
+    towards its line and the formation together (the e2e tests check the same in SITL)."""
+    sc = load_scenario(ROOT / "scenarios" / "paper-fig3.4.yaml")
+    loop = InProcessLoop(sc)
+    e0 = [math.hypot(v.start.cross_track[0], v.start.cross_track[1]) for v in sc.vehicles]
+    result = loop.run(40.0)
+    assert result.steps == 4000 and result.n_vehicles == 3
+    assert result.sim_s == 40.0 and result.realtime_factor > 1.0
+    for v, e_start in zip(loop.vehicles, e0, strict=True):
+        ps = v.pstate
+        assert math.hypot(ps.e_y, ps.e_z) < 0.5 * e_start, v.sysid
+        assert v.running
+    xi = [v.pstate.xi for v in loop.vehicles]
+    assert max(xi) - min(xi) < 10.0  # from 20 m at t = 0 (D_x = 0, 20, 20, common start)
+    d = result.as_dict()
+    assert d["vehicle_steps_per_wall_s"] > 0 and "final_states" not in d
+
+
+def test_quantize_sample_rounds_like_mavlink_float32():
+    s = SensorSample(7, (0.1, 1e-9, 3000.123456), (1.0, 0.0, 0.0, 1e-8), (2.0, 0.3, 0.7),
+                     (0.01, 0.02, 0.03), (0.0, 0.0, -9.81))
+    q = quantize_sample(s)
+    assert q.time_usec == 7
+    f32 = struct.Struct("<f")
+    assert q.pos[0] == f32.unpack(f32.pack(0.1))[0] != 0.1
+    assert q.specific_force[2] == f32.unpack(f32.pack(-9.81))[0]
+
+
+def test_generated_formations_are_valid_scenarios():
+    for n in (1, 2, 3, 10, 30):
+        sc = parse_scenario(formation(n, 30.0))
+        assert sc.ids == tuple(range(1, n + 1))
+        assert len({v.offset for v in sc.vehicles}) == n  # every vehicle its own place
+        if n > 2:  # a ring: every vehicle has exactly two neighbours
+            for j in sc.ids:
+                assert sum(1 for i in sc.ids if sc.formation.weight(j, i) > 0) == 2
+
+
+def test_process_kinds():
+    assert kind_of(["python", "-m", "plant_sim", "--scenario", "x"]) == "plant"
+    assert kind_of(["python", "-m", "autopilot", "--sysid", "2"]) == "autopilot"
+    assert kind_of(["python", "-m", "plant_sim.inprocess", "s.yaml"]) == "inprocess"
+    assert kind_of(["python", "/r/gcs_tools/mission.py", "s.yaml"]) == "gcs"
+    assert kind_of([]) == "other"
+
+
+def test_process_monitor_sees_a_child_and_its_peak_memory():
+    code = "import time; b = b'x' * (64 * 1024 * 1024); time.sleep(0.6)"
+    parent = subprocess.Popen([sys.executable, "-c", "import subprocess, sys; "
+                               f"subprocess.run([sys.executable, '-c', {code!r}])"])
+    mon = ProcessMonitor(parent.pid, period=0.05).start()
+    parent.wait(timeout=30)
+    time.sleep(0.1)
+    mon.stop()
+    if not (Path("/proc") / str(os.getpid()) / "status").exists():
+        return  # no /proc: the monitor reports nothing, by design
+    assert len(mon.samples) >= 2  # the root and its child
+    child = [s for s in mon.samples.values() if s.pid != parent.pid]
+    assert max(s.hwm_kb for s in child) > 60 * 1024  # the 64 MB buffer
+
+
+def test_transport_case_runs_the_plant_against_echo_autopilots(tmp_path):
+    """bench's ``transport`` case: the real plant in lockstep with bench.echo_autopilot
+    stand-ins over real sockets; every step is answered and every process has exited."""
+    from bench.__main__ import PAPER, transport_run
+
+    res = transport_run(PAPER, tmp_path, ["--duration", "2"])
+    assert "error" not in res, res
+    stats = json.loads((tmp_path / "plant.log").read_text().split(" stats ", 1)[1].splitlines()[0])
+    assert stats["steps"] == 200 and stats["vehicles"] == 3
+    assert stats["bad_packets"] == 0 and stats["wrong_sender"] == 0
+    assert res["realtime_factor"] > 1.0  # lockstep: as fast as the machine allows
+
+
+def test_paced_lockstep_never_runs_faster_than_max_speed(tmp_path):
+    """plant_sim --max-speed K: still lockstep (every step answered), at most K x real time."""
+    from bench.__main__ import PAPER, transport_run
+
+    res = transport_run(PAPER, tmp_path, ["--duration", "3", "--max-speed", "10"])
+    assert "error" not in res, res
+    assert 8.0 < res["realtime_factor"] <= 10.05, res
+
+
+def test_phase_timers_report_every_process_kind(capsys):
+    """python -m bench.phases --cpu: the real mission with CPU-time timers in its children and
+    in its own ground station; every timer of the three kinds counted calls (and no process is
+    left behind: mission.py stops them)."""
+    from bench.phases import main
+
+    assert main(["--duration", "3", "--cpu"]) == 0
+    out = capsys.readouterr().out
+    assert "mean CPU time per call:" in out
+    assert "autopilot (3 processes):" in out and "plant_sim (1 process):" in out
+    assert "gcs (1 process):" in out
+    rows = [re.match(r"^\s*(.+?)\s+(\d+) calls\s+([\d.]+) us per call$", line)
+            for line in out.splitlines() if "us per call" in line]
+    assert len(rows) == 22 and all(rows)
+    calls = {m.group(1): int(m.group(2)) for m in rows}
+    assert all(float(m.group(3)) > 0.0 for m in rows)
+    assert calls["laws and coordination (on_sensors)"] >= 300  # 3 s at 100 Hz
+    assert calls["integrate one step (all vehicles)"] == 300
+
+
+def test_bench_prints_and_writes_the_paper_cases(tmp_path):
+    """python -m bench --quick on the paper case with and without pinning: one JSON object on
+    stdout and in --out, the machine named, each case's figures and the pinning ratio."""
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "--quick", "--cases", "paper,paper-nopin", "--out",
+         str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)
+    assert printed == json.loads(out.read_text())
+    assert printed["machine"]["cores"] >= 1 and printed["machine"]["python"]
+    for case in ("paper", "paper-nopin"):
+        res = printed["cases"][case]
+        assert res["failed"] == 0, res
+        assert res["sim_s"] == 60.0 and res["realtime_factor"] > 1.0
+        assert res["cycle_median_us"] > 0 and res["rss_mb"]["autopilot"] > 0
+    assert printed["cases"]["paper-nopin"]["variant"]["args"] == ["--no-pin"]
+    assert printed["pinned_speedup"] == pytest.approx(
+        printed["cases"]["paper-nopin"]["wall_s"] / printed["cases"]["paper"]["wall_s"],
+        abs=0.01)

@@ -1,0 +1,78 @@
+"""Port planning of a run (gcs_tools.ports): the contract layout, and free ports drawn below the
+ephemeral range."""
+
+from __future__ import annotations
+
+import random
+import socket
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from gcs_tools import ports
+from gcs_tools.ports import PortAllocator, VehiclePorts, plan_ports
+
+M = mavlink
+
+
+def test_port_allocator_never_repeats_and_ports_are_free() -> None:
+    alloc = PortAllocator()
+    ports = [alloc.udp() for _ in range(40)] + [alloc.tcp() for _ in range(40)]
+    assert len(set(ports)) == len(ports)
+    assert all(1024 <= p <= 65535 for p in ports)
+    for p in ports[:5]:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", p))  # raises if not free
+
+
+def _bind_below_ephemeral(start: int) -> socket.socket:
+    """A UDP socket bound to the first free port from ``start`` that the allocator may draw."""
+    for port in range(start, ports.ephemeral_range()[0]):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(("127.0.0.1", port))
+            return sock
+        except OSError:
+            sock.close()
+    raise AssertionError("no free port below the ephemeral range")
+
+
+def test_port_allocator_draws_below_the_ephemeral_range() -> None:
+    """Ports the kernel may hand to any client socket (bind(0), connect) meanwhile are never
+    drawn, and a drawn port that something holds already is skipped."""
+    lo, _ = ports.ephemeral_range()
+    got = [PortAllocator().udp_tcp() for _ in range(20)]
+    assert all(ports.LOWEST_PORT <= p < lo for p in got)
+    with _bind_below_ephemeral(ports.LOWEST_PORT) as taken:
+        busy = taken.getsockname()[1]
+        with _bind_below_ephemeral(busy + 1) as probe:
+            free = probe.getsockname()[1]
+        alloc = PortAllocator(rng=_Scripted([busy, free]))
+        assert alloc.udp() == free
+
+
+def test_port_allocator_without_room_below_the_ephemeral_range(monkeypatch) -> None:
+    monkeypatch.setattr(ports, "ephemeral_range", lambda: (ports.LOWEST_PORT + 10, 65000))
+    alloc = PortAllocator()
+    got = [alloc.udp() for _ in range(5)]
+    assert len(set(got)) == 5 and all(1024 <= p <= 65535 for p in got)
+
+
+class _Scripted(random.Random):
+    def __init__(self, values: list[int]) -> None:
+        super().__init__()
+        self.values = values
+
+    def randint(self, a: int, b: int) -> int:
+        return self.values.pop(0)
+
+
+def test_plan_ports_contract_and_auto() -> None:
+    contract = plan_ports([1, 3])
+    assert contract[1] == VehiclePorts(1, 4560, 14540, 7447)
+    assert contract[3] == VehiclePorts(3, 4562, 14542, 7449)
+    auto = plan_ports([1, 2, 3], "auto")
+    numbers = [n for p in auto.values() for n in (p.plant, p.gcs, p.zenoh)]
+    assert len(set(numbers)) == 9
+    with pytest.raises(ValueError, match="port mode"):
+        plan_ports([1], "random")  # type: ignore[arg-type]
