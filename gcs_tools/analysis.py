@@ -3,7 +3,7 @@ the processes' internal variables.
 
 The cross-track error of vehicle j is measured from its ``LOCAL_POSITION_NED`` against its
 own line (the scenario's path offset by (D_y, D_z), design notes "Path frame"), with the
-segment chosen as the autopilot's tracker does (:func:`autopilot.path.cross_track_errors`);
+segment chosen as the autopilot's tracker does (:func:`geometry.path.cross_track_errors`);
 its along-path position x_j likewise. The along-track formation error at time t is the
 spread max_j - min_j of xi_j = x_j - D_xj over the vehicles reporting at t: zero exactly when
 x_j - x_i = D_xj - D_xi for every pair, the paper's goal (3.8).
@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.path import Path, cross_track_errors
 from gcs_tools.tlog import read_tlog
-from plant_sim.scenario import Scenario
+from geometry.path import Path, cross_track_errors
+from scenario.model import Scenario
 
 M = mavlink
 #: NAMED_VALUE_FLOAT names of the formation state (autopilot/telemetry.py), 10 Hz.

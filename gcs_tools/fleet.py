@@ -19,10 +19,13 @@ from pathlib import Path
 from types import TracebackType
 
 from comms.config import ConfigError
-from gcs_tools.mission import REPO_ROOT, Launcher, RunOptions, child_env, positive_float
+from gcs_tools.argtypes import positive_float
+from gcs_tools.launch import REPO_ROOT, Launcher, child_env
 from gcs_tools.ports import LOOPBACK, PortMode, VehiclePorts, plan_ports
 from gcs_tools.processes import ManagedProcess, ProcessExited, ProcessGroup
-from plant_sim.scenario import Scenario, load_scenario
+from gcs_tools.run_options import RunOptions
+from scenario.loader import load_scenario
+from scenario.model import Scenario
 
 
 class Fleet:

@@ -29,6 +29,7 @@ from typing import TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from gcs_tools.argtypes import positive_float, vehicle_address
 from gcs_tools.client import VehicleLink
 from gcs_tools.ports import LOOPBACK, gcs_port
 from gcs_tools.tlog import TlogWriter
@@ -198,8 +199,6 @@ def _ids(text: str) -> list[int]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gcs_tools.mission import positive_float, vehicle_address
-
     ap = argparse.ArgumentParser(
         prog="python -m gcs_tools.monitor",
         description="Live telemetry of running vehicles over their GCS ports (read only).",

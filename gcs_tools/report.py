@@ -43,7 +43,8 @@ from gcs_tools.analysis import (
     load_run,
     settle_time,
 )
-from plant_sim.scenario import Scenario, load_scenario
+from scenario.loader import load_scenario
+from scenario.model import Scenario
 
 CROSS_TRACK_SETTLED = 1.0  # m: "on the line" for the settle time of each vehicle
 FORMATION_SETTLED = 0.5  # m: "in formation" for the settle time of the along-track error

@@ -26,16 +26,7 @@ Figures, measured from each run's tlog (gcs_tools.analysis), "end" = the run's l
 * ``loss_ratio``, ``real_time_factor``: from the run's summary.json when it has them.
 """
 
-# ruff: noqa: E402 - the imports follow the sys.path fix for running as a script
-
 from __future__ import annotations
-
-import sys
-from pathlib import Path
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
-if __package__ in (None, ""):  # run as a script: make `import gcs_tools` etc. work
-    sys.path.insert(0, str(REPO_ROOT))
 
 import argparse
 import copy
@@ -46,16 +37,19 @@ import math
 import os
 import re
 import subprocess
+import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
 from comms.hil import SPIN_ENV
+from gcs_tools.launch import REPO_ROOT
 
 FIGURES = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s", "loss_ratio",
            "real_time_factor")
@@ -144,7 +138,7 @@ def plan(base: dict[str, Any], sets: Sequence[tuple[str, list[Any]]],
 def figures(run_dir: Path, window: float) -> dict[str, float | None]:
     """The figures of one run (module docstring), None where they cannot be computed."""
     from gcs_tools.analysis import formation_error, formation_speed, load_tracks
-    from plant_sim.scenario import load_scenario
+    from scenario.loader import load_scenario
 
     out: dict[str, float | None] = dict.fromkeys(FIGURES)
     sc = load_scenario(run_dir / "scenario.yaml")
@@ -295,7 +289,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     from comms.config import ConfigError
-    from plant_sim.scenario import parse_scenario
+    from scenario.loader import parse_scenario
 
     base = yaml.safe_load(args.scenario.read_text()) or {}
     specs = plan(base, args.sets, args.seeds or None)

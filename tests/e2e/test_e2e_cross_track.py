@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from autopilot.path import Path
+from geometry.path import Path
 from tests.helpers.e2e import run_mission
 
 pytestmark = pytest.mark.e2e

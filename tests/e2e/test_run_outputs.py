@@ -21,12 +21,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
-from plant_sim.scenario import load_scenario
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from gcs_tools.report import CSV_COLUMNS, write_report
 from gcs_tools.tlog import TlogWriter
+from scenario.loader import load_scenario
 from tests.helpers.e2e import ROOT, SCENARIOS
 
 PLOTS = ("plot_cross_track.png", "plot_velocity.png", "plot_xy.png", "plot_depth.png",

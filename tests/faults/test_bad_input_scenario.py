@@ -13,9 +13,9 @@ from typing import Any
 
 import pytest
 import yaml
-from plant_sim.scenario import load_scenario, parse_scenario
 
 from comms.config import ConfigError
+from scenario.loader import load_scenario, parse_scenario
 from tests.helpers import ROOT
 from tests.helpers.faults import free_port
 

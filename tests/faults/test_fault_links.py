@@ -50,7 +50,7 @@ def _text(link: VehicleLink, needle: str, since: float, timeout: float) -> tuple
 
 def _position(link: VehicleLink) -> tuple[float, float]:
     """(simulated s, east m) of the next LOCAL_POSITION_NED."""
-    with link._subscribe(("LOCAL_POSITION_NED",)) as sub:
+    with link.subscribe(("LOCAL_POSITION_NED",)) as sub:
         msg = sub.get(5.0)
     assert msg is not None, f"vehicle {link.sysid}: no position"
     return msg.time_boot_ms / 1000.0, msg.y

@@ -7,7 +7,6 @@ from __future__ import annotations
 import logging
 import math
 
-from autopilot.nominal_model import NominalModel
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, LinkWatch
@@ -17,6 +16,7 @@ from autopilot.vehicle import Vehicle
 from comms.channel import FormationChannel, MemoryNetwork
 from comms.config import parse_comms
 from comms.hil import SensorSample
+from laws.nominal_model import NominalModel
 
 ORIGIN = (0.0, 0.0, 0.0)
 LOG = logging.getLogger("test")

@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 import pytest
-from plant_sim.scenario import load_scenario
 
 from comms.mavudp import new_mavlink, parse_datagram
 from gcs_tools.analysis import load_tracks
 from gcs_tools.client import VehicleLink
 from gcs_tools.tlog import TlogWriter
+from scenario.loader import load_scenario
 from tests.helpers.faults import (
     M,
     Procs,

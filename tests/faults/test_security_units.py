@@ -1,6 +1,6 @@
 """Unit tests of the pure pieces behind issue 6's security cases: MAVLink signing and
 per-datagram parsing (comms.mavudp), the linkage rows and their check (comms.payload,
-autopilot.formation.check_linkage), the channel's drop rules for forged samples
+laws.linkage.check_linkage), the channel's drop rules for forged samples
 (comms.channel)."""
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ import os
 
 import pytest
 
-from autopilot.formation import check_linkage
 from comms.channel import FormationChannel, MemoryNetwork
 from comms.config import parse_comms
 from comms.mavudp import load_signing_key, new_mavlink, parse_datagram
 from comms.payload import decode_gamma_row, encode, encode_gamma_row
+from laws.linkage import check_linkage
 
 ORIGIN = (0.0, 0.0, 0.0)
 

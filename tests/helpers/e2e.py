@@ -12,9 +12,10 @@ import sys
 from pathlib import Path
 
 import yaml
-from plant_sim.scenario import Scenario, load_scenario
 
 from gcs_tools.analysis import Track, load_tracks
+from scenario.loader import load_scenario
+from scenario.model import Scenario
 from tests.helpers import ROOT
 
 SCENARIOS = ROOT / "scenarios"

@@ -8,24 +8,24 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from autopilot.coordination import (
-    NeighbourEstimator,
+
+from autopilot.neighbours import NeighbourEstimator
+from comms.channel import FormationChannel, MemoryNetwork
+from comms.config import parse_comms
+from laws.coordination import (
     commanded_speed,
     commanded_speed_rate,
     coordination_sum,
     g,
     g_prime,
 )
-from comms.graph import (
+from laws.linkage import (
     connected_components,
     gamma_matrix,
     laplacian,
     validate_gamma,
     validate_speed,
 )
-
-from comms.channel import FormationChannel, MemoryNetwork
-from comms.config import parse_comms
 
 
 # -- g ---------------------------------------------------------------------------------------

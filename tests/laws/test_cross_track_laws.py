@@ -17,33 +17,29 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
-from autopilot.cross_track import (
+from scipy.integrate import cumulative_simpson
+
+from autopilot.allocation import U_FLOOR, allocate, command_to_physical
+from autopilot.navigation import nav_from_sensors, specific_force
+from autopilot.params import ParamStore, cross_track_gains
+from autopilot.path import PathTracker, path_relative
+from geometry.path import Path
+from geometry.rotations import euler_to_rotation, quat_to_rotation, rotation_to_euler
+from laws.cross_track import (
     CrossTrackGains,
     CrossTrackOutput,
     PathRelative,
     cross_track_control,
-    path_relative,
     pitch_reference,
     surge_law,
     yaw_reference,
 )
-from autopilot.guidance import los_angles
-from autopilot.nominal_model import NominalModel
-from scipy.integrate import cumulative_simpson
-
-from autopilot.allocation import U_FLOOR, allocate, command_to_physical
-from autopilot.navigation import (
-    euler_to_rotation,
-    nav_from_sensors,
-    quat_to_rotation,
-    rotation_to_euler,
-    specific_force,
-)
-from autopilot.path import Path, PathTracker
+from laws.guidance import los_pitch, los_yaw
+from laws.nominal_model import NominalModel
 from plant_sim.sensors import euler_to_quaternion as euler_to_quat  # what the plant sends
 
 MODEL = NominalModel()
-GAINS = CrossTrackGains()
+GAINS = cross_track_gains(ParamStore().values)  # the defaults (scenario.defaults)
 D_Y, D_Z = 3.0, -2.0  # the vehicle's own line: offset from the reference line (north, depth 0)
 
 UcFn = Callable[[float], tuple[float, float]]
@@ -297,21 +293,23 @@ def test_long_run_converges_to_the_line_through_the_path_tracker(full_b: bool) -
 
 
 def test_los_angles_3_16() -> None:
-    assert los_angles(0.0, 0.0, 20.0) == (0.0, 0.0)
-    th, ps = los_angles(20.0, 20.0, 20.0)
+    assert los_pitch(0.0, 20.0) == 0.0 and los_yaw(0.0, 20.0) == 0.0
+    th, ps = los_pitch(20.0, 20.0), los_yaw(20.0, 20.0)
     assert th == pytest.approx(math.pi / 4) and ps == pytest.approx(-math.pi / 4)
     # Below the line (e_z > 0): pitch up; to starboard (e_y > 0): turn to port.
-    assert los_angles(3.0, 7.0, 10.0) == pytest.approx((math.atan(0.7), math.atan(-0.3)))
-    with pytest.raises(ValueError):
-        los_angles(1.0, 1.0, 0.0)
+    assert los_pitch(7.0, 10.0) == pytest.approx(math.atan(0.7))
+    assert los_yaw(3.0, 10.0) == pytest.approx(math.atan(-0.3))
+    for los in (los_pitch, los_yaw):
+        with pytest.raises(ValueError):
+            los(1.0, 0.0)
 
 
 def test_gains_validated() -> None:
-    assert CrossTrackGains() == CrossTrackGains(10.0, 3.0, 50.0, 3.5, 50.0, 20.0)
+    assert GAINS == CrossTrackGains(10.0, 3.0, 50.0, 3.5, 50.0, 20.0)  # the paper's, Delta 20
     with pytest.raises(ValueError, match="k_q"):
-        CrossTrackGains(k_q=0.0)
+        CrossTrackGains(10.0, 3.0, 0.0, 3.5, 50.0, 20.0)
     with pytest.raises(ValueError, match="delta"):
-        CrossTrackGains(delta=float("nan"))
+        CrossTrackGains(10.0, 3.0, 50.0, 3.5, 50.0, float("nan"))
 
 
 def test_references_on_the_line_are_zero() -> None:

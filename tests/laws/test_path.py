@@ -7,13 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.navigation import euler_to_rotation
-from autopilot.path import (
-    Path,
-    PathTracker,
-    cross_track_error,
-    cross_track_errors,
-)
+from autopilot.path import PathTracker
+from geometry.path import Path, cross_track_error, cross_track_errors
+from geometry.rotations import euler_to_rotation
 
 LEVEL = np.eye(3)
 

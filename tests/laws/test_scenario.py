@@ -12,18 +12,11 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from plant_sim.scenario import (
-    Controller,
-    Origin,
-    Sensors,
-    Start,
-    dump_scenario,
-    load_scenario,
-    parse_scenario,
-    scenario_to_dict,
-)
 
 from comms.config import ConfigError
+from scenario.loader import load_scenario, parse_scenario
+from scenario.model import Controller, Origin, Sensors, Start
+from scenario.writer import dump_scenario, scenario_to_dict
 from tests.helpers import ROOT as REPO
 
 REFERENCE = REPO / "scenarios" / "paper-fig3.4.yaml"
@@ -230,7 +223,7 @@ def test_yaml_nan_is_rejected(tmp_path: Path) -> None:
 
 def test_cli_prints_resolved_or_exits_2(tmp_path: Path) -> None:
     ok = subprocess.run(
-        [sys.executable, "-m", "plant_sim.scenario", str(REFERENCE)],
+        [sys.executable, "-m", "scenario", str(REFERENCE)],
         capture_output=True, text=True, cwd=REPO, timeout=30,
     )  # fmt: skip
     assert ok.returncode == 0, ok.stderr
@@ -238,7 +231,7 @@ def test_cli_prints_resolved_or_exits_2(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(_with("vehicles[1].start.cross_track", [1, 2, 3])))
     res = subprocess.run(
-        [sys.executable, "-m", "plant_sim.scenario", str(bad)],
+        [sys.executable, "-m", "scenario", str(bad)],
         capture_output=True, text=True, cwd=REPO, timeout=30,
     )  # fmt: skip
     assert res.returncode == 2
@@ -269,9 +262,8 @@ def test_path_from_a_qgc_waypoint_file(tmp_path: Path) -> None:
     """Relative to the scenario file; every line a waypoint (item 0 too); global items on the
     origin as the autopilot converts them (flat earth, WGS-84 radii), local ones as given;
     the resolved scenario holds the NED points and round-trips."""
-    from autopilot.geodesy import Origin as GeoOrigin
-
-    from autopilot.mission_store import MissionItem
+    from comms.mission_item import MissionItem
+    from geometry.geodesy import Origin as GeoOrigin
 
     sc = load_scenario(_waypoint_scenario(tmp_path, WPL))
     assert len(sc.path) == 3
@@ -305,8 +297,8 @@ def test_bad_waypoint_file_names_the_line(tmp_path: Path, text: str, words: str)
 
 
 def test_waypoint_text_round_trip() -> None:
-    from autopilot.geodesy import Origin as GeoOrigin
-    from gcs_tools.waypoints import format_wpl, from_ned, parse_wpl, to_ned
+    from geometry.geodesy import Origin as GeoOrigin
+    from scenario.waypoints import format_wpl, from_ned, parse_wpl, to_ned
 
     origin = GeoOrigin(63.44, 10.40, 0.0)
     points = [(0.0, 0.0, 50.0), (3000.0, 0.0, 50.0), (3000.0, -250.5, 47.25)]

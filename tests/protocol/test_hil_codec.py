@@ -193,10 +193,10 @@ def test_codec_is_fast():
 def test_world_command_mapping_agrees_with_the_actuator_model():
     """World.set_command's scalar mapping = plant_sim.actuators.normalized_to_physical."""
     import numpy as np
-    from plant_sim.scenario import parse_scenario
 
     from plant_sim.actuators import normalized_to_physical
     from plant_sim.world import World
+    from scenario.loader import parse_scenario
 
     world = World(parse_scenario({"path": [[0, 0, 10], [100, 0, 10]], "speed": 1.5,
                                   "vehicles": [{"id": 1}]}))

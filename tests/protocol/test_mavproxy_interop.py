@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from autopilot.geodesy import Origin
-from gcs_tools.waypoints import format_wpl, from_ned, read_wpl, to_ned
 from pymavlink import mavutil
 
-from autopilot.path import Path as MissionPath
-from autopilot.path import cross_track_errors
 from gcs_tools.fleet import Fleet
+from geometry.geodesy import Origin
+from geometry.path import Path as MissionPath
+from geometry.path import cross_track_errors
+from scenario.waypoints import format_wpl, from_ned, read_wpl, to_ned
 
 pytestmark = [
     pytest.mark.e2e,

@@ -1,4 +1,4 @@
-"""The benchmark's parts: the in-process closed loop (plant_sim.inprocess), the generated
+"""The benchmark's parts: the in-process closed loop (bench.inprocess), the generated
 formations, the process monitor and the transport case (bench/)."""
 
 # ruff: noqa: E402 - bench/ is a folder of the repository, not an installed package
@@ -16,12 +16,12 @@ import time
 from pathlib import Path
 
 import pytest
-from plant_sim.inprocess import InProcessLoop, quantize_sample
-from plant_sim.scenario import load_scenario, parse_scenario
 
+from bench.inprocess import InProcessLoop, quantize_sample
 from bench.procmon import ProcessMonitor, kind_of
 from bench.scenarios import formation
 from comms.hil import SensorSample
+from scenario.loader import load_scenario, parse_scenario
 from tests.helpers import ROOT
 
 
@@ -67,7 +67,7 @@ def test_generated_formations_are_valid_scenarios():
 def test_process_kinds():
     assert kind_of(["python", "-m", "plant_sim", "--scenario", "x"]) == "plant"
     assert kind_of(["python", "-m", "autopilot", "--sysid", "2"]) == "autopilot"
-    assert kind_of(["python", "-m", "plant_sim.inprocess", "s.yaml"]) == "inprocess"
+    assert kind_of(["python", "-m", "bench.inprocess", "s.yaml"]) == "inprocess"
     assert kind_of(["python", "/r/gcs_tools/mission.py", "s.yaml"]) == "gcs"
     assert kind_of([]) == "other"
 

@@ -21,9 +21,7 @@ from gcs_tools.client import (
     ParamRefused,
     VehicleLink,
 )
-from gcs_tools.mission import (
-    mission_mismatch,
-)
+from gcs_tools.configure import mission_mismatch
 from gcs_tools.tlog import TlogWriter
 from tests.helpers.standins import FakeVehicle
 

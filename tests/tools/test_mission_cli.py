@@ -7,14 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from plant_sim.scenario import load_scenario
-
-from gcs_tools.mission import (
-    Launcher,
-    RunOptions,
-    vehicle_parameters,
-)
+from gcs_tools.launch import Launcher
 from gcs_tools.ports import plan_ports
+from gcs_tools.run_options import RunOptions
+from scenario.loader import load_scenario
+from scenario.parameters import vehicle_parameters
 from tests.helpers import ROOT as REPO
 
 REFERENCE = REPO / "scenarios" / "paper-fig3.4.yaml"

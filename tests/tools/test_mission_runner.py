@@ -1,4 +1,4 @@
-"""The mission runner (gcs_tools.mission.Run) with stand-in plant and autopilot processes
+"""The mission runner (gcs_tools.runner.Run) with stand-in plant and autopilot processes
 (tests/helpers/standins.py), since it must not need the real ones: a whole run, a process that
 dies or never comes up, signals, refusals, JSON mode, attach mode (--no-spawn), CPU layout."""
 
@@ -17,22 +17,17 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from plant_sim.scenario import Formation, Scenario, load_scenario
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools import placement
-from gcs_tools.mission import (
-    EXIT_FAILED,
-    EXIT_OK,
-    EXIT_SIGINT,
-    EXIT_SIGTERM,
-    Launcher,
-    Run,
-    RunOptions,
-)
+from gcs_tools.launch import Launcher
 from gcs_tools.ports import PortAllocator
 from gcs_tools.processes import ProcessGroup
+from gcs_tools.run_options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
+from gcs_tools.runner import Run
+from scenario.loader import load_scenario
+from scenario.model import FormationSpec, Scenario
 from tests.helpers import ROOT as REPO
 from tests.helpers import process_alive
 from tests.helpers.standins import STANDINS
@@ -103,7 +98,7 @@ def _start_by_hand(group: ProcessGroup, flags: Path, ports: dict[int, int],
 def _two_vehicles() -> Scenario:
     sc = load_scenario(REFERENCE)
     return dataclasses.replace(  # the stand-ins' "plant" simulates about 3 s
-        sc, vehicles=sc.vehicles[:2], formation=Formation(1.0, ((1, 2, 4.0),)), duration=3.0
+        sc, vehicles=sc.vehicles[:2], formation=FormationSpec(1.0, ((1, 2, 4.0),)), duration=3.0
     )
 
 
@@ -133,7 +128,7 @@ def test_a_run_beside_a_pinned_run_is_not_pinned(tmp_path: Path) -> None:
     assert "pinned to CPU" not in log_text
     for j in (1, 2):
         assert json.loads((tmp_path / "flags" / f"state-{j}.json").read_text())["cpus"] == own_cpus
-    assert run._layout_fd is None  # nothing held, nothing left to release
+    assert run.pinning.layout_fd is None  # nothing held, nothing left to release
 
 
 @pytest.mark.e2e

@@ -22,14 +22,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from autopilot.geodesy import Origin
-from gcs_tools.waypoints import format_wpl, from_ned
-from plant_sim.scenario import load_scenario
 from pymavlink.dialects.v20 import common as M
 
 from gcs_tools.analysis import load_tracks
 from gcs_tools.fleet import Fleet
 from gcs_tools.ports import PortAllocator
+from geometry.geodesy import Origin
+from scenario.loader import load_scenario
+from scenario.waypoints import format_wpl, from_ned
 from tests.helpers.e2e import ROOT, finish_mission, start_mission
 
 pytestmark = pytest.mark.e2e

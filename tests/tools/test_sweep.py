@@ -8,9 +8,9 @@ import sys
 
 import pytest
 import yaml
-from plant_sim.scenario import parse_scenario
 
 from gcs_tools import sweep
+from scenario.loader import parse_scenario
 from tests.helpers import ROOT
 
 

@@ -1,0 +1,37 @@
+"""argparse types shared by the tools' command lines (mission.py, fleet, monitor)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from gcs_tools.forward import parse_udpout
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def vehicle_address(text: str) -> tuple[int, str, int]:
+    """J=HOST:PORT -> (J, HOST, PORT)."""
+    j, sep, addr = text.partition("=")
+    host, sep2, port = addr.rpartition(":")
+    if not (sep and sep2 and j.isdigit() and host and port.isdigit() and 0 < int(port) < 65536):
+        raise argparse.ArgumentTypeError(
+            f"expected J=HOST:PORT, e.g. 2=127.0.0.1:14541, got {text!r}"
+        )
+    return int(j), host, int(port)
+
+
+def udpout(text: str) -> tuple[str, int]:
+    """udpout:HOST:PORT -> (HOST, PORT)."""
+    try:
+        return parse_udpout(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None

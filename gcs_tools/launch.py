@@ -1,0 +1,141 @@
+"""Launching a run's processes: their command lines (:class:`Launcher`), their environment
+(:func:`child_env`) and their CPUs (:class:`CpuPinning`, over :mod:`gcs_tools.placement`).
+
+The runner (:mod:`gcs_tools.runner`) and ``gcs_tools.fleet`` start what these describe; a
+test substitutes a launcher of stand-in processes.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+from comms import hil
+from gcs_tools import placement
+from gcs_tools.ports import LOOPBACK, VehiclePorts
+from gcs_tools.processes import ManagedProcess
+from gcs_tools.run_options import RunOptions
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+log = logging.getLogger("mission")
+
+
+class Launcher:
+    """Command lines of the child processes (a test substitutes stand-ins)."""
+
+    def __init__(self, python: str = sys.executable) -> None:
+        self.python = python
+
+    def plant(
+        self, scenario_file: Path, ports: Mapping[int, VehiclePorts], options: RunOptions
+    ) -> list[str]:
+        argv = [self.python, "-m", "plant_sim", "--scenario", str(scenario_file)]
+        for j, p in ports.items():
+            argv += ["--port", f"{j}={p.plant}"]
+        if options.realtime or options.speed is not None:
+            argv.append("--realtime")
+        if options.speed is not None:
+            argv += ["--speed", f"{options.speed:g}"]
+        if options.max_speed is not None:
+            argv += ["--max-speed", f"{options.max_speed:g}"]
+        return argv + ["--log-level", options.log_level]
+
+    def autopilot(
+        self,
+        sysid: int,
+        scenario_file: Path,
+        ports: Mapping[int, VehiclePorts],
+        fleet: str,
+        options: RunOptions,
+        nominal: Sequence[tuple[str, float]] = (),
+    ) -> list[str]:
+        own = ports[sysid]
+        argv = [
+            self.python, "-m", "autopilot", "--sysid", str(sysid),
+            "--plant-port", str(own.plant), "--gcs-port", str(own.gcs),
+            "--comms", str(scenario_file), "--fleet", fleet,
+            "--zenoh-listen", f"tcp/{LOOPBACK}:{own.zenoh}",
+        ]  # fmt: skip
+        for i, p in ports.items():
+            if i != sysid:
+                argv += ["--zenoh-connect", f"tcp/{LOOPBACK}:{p.zenoh}"]
+        for name, value in nominal:
+            argv += ["--nominal", f"{name}={value!r}"]
+        if options.signing_key is not None:
+            argv += ["--signing-key", str(Path(options.signing_key).resolve())]
+        return argv + ["--log-level", options.log_level]
+
+
+def child_env() -> dict[str, str]:
+    """PYTHONPATH with the repository first, so ``-m plant_sim`` works from the run folder."""
+    existing = os.environ.get("PYTHONPATH")
+    return {"PYTHONPATH": str(REPO_ROOT) + (os.pathsep + existing if existing else "")}
+
+
+class CpuPinning:
+    """The CPUs of one pinned run: the machine's CPU layout claimed for the run's length
+    (:func:`placement.claim_layout`), the plan, and this process's own CPUs to go back to.
+
+    A pin that fails only makes the run slower: it is logged, and the run goes on.
+    """
+
+    def __init__(self, say: Callable[[str], None]) -> None:
+        self.say = say
+        self.placement: placement.Placement | None = None  # None: the run is not pinned
+        self.layout_fd: int | None = None  # claim_layout's hold, during the run
+        self._own_cpus: frozenset[int] | None = None  # this process's CPUs before pinning
+
+    def claim(self, ids: Sequence[int]) -> None:
+        """Claim the layout and plan the CPUs of vehicles ``ids``; pin this process (the
+        ground station). Another pinned run holding the layout leaves this run unpinned."""
+        self.layout_fd = placement.claim_layout()
+        if self.layout_fd is None:
+            self.say("another pinned SITL run holds this machine's CPU layout: running "
+                     "unpinned (--no-pin)")
+            return
+        self.placement = placement.plan(placement.available_cpus(), ids)
+        if self.placement is None:  # too few CPUs to pin
+            return
+        self._own_cpus = frozenset(os.sched_getaffinity(0))
+        self._pin(os.getpid(), self.placement.gcs, "ground station")
+
+    def spin(self, sysid: int) -> float | None:
+        """The busy-wait budget (s) the plan gives autopilot ``sysid`` (None: unpinned)."""
+        return self.placement.spin[sysid] if self.placement is not None else None
+
+    def pin_plant(self, proc: ManagedProcess) -> None:
+        if self.placement is not None:
+            self._pin(proc.pid, self.placement.plant, "plant")
+
+    def pin_autopilot(self, proc: ManagedProcess, sysid: int) -> None:
+        if self.placement is not None:
+            self._pin(proc.pid, self.placement.autopilots[sysid], proc.name)
+
+    def release(self) -> None:
+        """This process's CPUs as before the run (a caller, e.g. a test runner, goes on), and
+        the machine's CPU layout free for the next run."""
+        if self._own_cpus is not None:
+            placement.pin(os.getpid(), self._own_cpus)
+            self._own_cpus = None
+        if self.layout_fd is not None and self.layout_fd >= 0:
+            os.close(self.layout_fd)
+        self.layout_fd = None
+
+    def _pin(self, pid: int, cpus: frozenset[int], what: str) -> None:
+        problem = placement.pin(pid, cpus)
+        if problem is None:
+            log.info("%s pinned to CPU %s", what, ",".join(map(str, sorted(cpus))))
+        else:  # only slower: say so in the log and go on
+            log.warning("could not pin %s to CPU %s: %s", what, sorted(cpus), problem)
+
+
+def autopilot_spin_flag(spin: float | None) -> list[str]:
+    """``--spin-us`` for an autopilot's command line, unless the user set $SITL_SPIN_US (their
+    one budget for every process) or the run is not pinned."""
+    if spin is None or hil.SPIN_ENV in os.environ:
+        return []
+    return ["--spin-us", f"{spin * 1e6:g}"]
