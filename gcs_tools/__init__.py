@@ -1,0 +1,26 @@
+"""The ground-station tools: start a run, talk MAVLink to the vehicles, record, report.
+
+- The runner: ``mission.py`` (the command line: ``python gcs_tools/mission.py SCENARIO`` or
+  ``python -m gcs_tools.mission``), :mod:`~gcs_tools.runner` (a run's phases, recording,
+  losses and restarts), :mod:`~gcs_tools.launch` (the processes' command lines and CPUs, with
+  :mod:`~gcs_tools.placement` and :mod:`~gcs_tools.ports`), :mod:`~gcs_tools.configure`
+  (a vehicle's mission, parameters and arming), :mod:`~gcs_tools.run_options`,
+  :mod:`~gcs_tools.processes` (child processes that die with their parent),
+  :mod:`~gcs_tools.argtypes`.
+- The MAVLink client: :mod:`~gcs_tools.client` (``VehicleLink``) joins the transport
+  (:mod:`~gcs_tools.transport`: UDP, heartbeats, the receive thread) and the mission,
+  parameter and command clients (:mod:`~gcs_tools.protocols`); :mod:`~gcs_tools.forward`
+  relays to another ground station (``--gcs-out``); :mod:`~gcs_tools.tlog` writes and reads
+  telemetry logs.
+- What a run shows: :mod:`~gcs_tools.progress` (the live status line),
+  :mod:`~gcs_tools.analysis` (figures from the tlog alone), :mod:`~gcs_tools.report`
+  (``python -m gcs_tools.report DIR``: CSV, summary.json) and :mod:`~gcs_tools.plots`.
+- Other entry points: ``python -m gcs_tools.fleet`` (start the processes for a ground
+  station of your own), ``python -m gcs_tools.monitor`` (watch running vehicles),
+  ``python -m gcs_tools.sweep`` (parameter sweeps and Monte-Carlo seeds).
+
+May import: :mod:`geometry`, :mod:`laws`, :mod:`comms` and :mod:`scenario`. Never the
+autopilot's or the plant's modules: the ground station knows the vehicles only through
+MAVLink (as a real GCS does), and starts the processes by command line. Nothing below
+imports gcs_tools; only ``bench`` (the harnesses) may.
+"""

@@ -32,6 +32,8 @@ M = mavlink
 FORMATION_VALUES = ("u_c", "x_along", "xi", "e_y", "e_z", "form_err")
 #: NAMED_VALUE_FLOAT names of the link statistics, 1 Hz (cumulative counts but lnk_age).
 LINK_VALUES = ("lnk_sent", "lnk_rx", "lnk_lost", "lnk_late", "lnk_age", "lnk_nbrs")
+CROSS_TRACK_SETTLED = 1.0  # m: "on the line" for the settle time of each vehicle (report, plots)
+FORMATION_SETTLED = 0.5  # m: "in formation" for the settle time of the along-track error
 _IDS = (
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     M.MAVLINK_MSG_ID_ATTITUDE,

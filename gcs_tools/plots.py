@@ -22,8 +22,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 
-from gcs_tools.analysis import RunLog, Track, formation_spread  # noqa: E402
-from gcs_tools.report import CROSS_TRACK_SETTLED, FORMATION_SETTLED  # noqa: E402
+from gcs_tools.analysis import (  # noqa: E402
+    CROSS_TRACK_SETTLED,
+    FORMATION_SETTLED,
+    RunLog,
+    Track,
+    formation_spread,
+)
 from geometry.path import Path as MissionPath  # noqa: E402
 from scenario.model import Scenario  # noqa: E402
 

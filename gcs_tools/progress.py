@@ -31,7 +31,7 @@ TTY_PERIOD = 1.0  # wall s between redraws on a terminal
 RATE_WINDOW = 5.0  # wall s over which the real-time factor is measured
 LINES = 10  # plain lines per run when not on a terminal
 # Streams whose time_boot_ms is the simulated time (NAV_CONTROLLER_OUTPUT has no time); it
-# leads each one's payload in wire order (tests/test_gcs_receive.py checks that).
+# leads each one's payload in wire order (tests/protocol/test_gcs_receive.py checks that).
 TIMED = ("ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "GLOBAL_POSITION_INT")
 _TIMED_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{t}") for t in TIMED)
 _NVF_ID = mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT

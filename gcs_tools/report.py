@@ -36,6 +36,8 @@ import numpy as np
 
 from comms.config import ConfigError
 from gcs_tools.analysis import (
+    CROSS_TRACK_SETTLED,
+    FORMATION_SETTLED,
     LINK_VALUES,
     RunLog,
     along_speed,
@@ -46,8 +48,6 @@ from gcs_tools.analysis import (
 from scenario.loader import load_scenario
 from scenario.model import Scenario
 
-CROSS_TRACK_SETTLED = 1.0  # m: "on the line" for the settle time of each vehicle
-FORMATION_SETTLED = 0.5  # m: "in formation" for the settle time of the along-track error
 FINAL_WINDOW = 10.0  # s of simulated time over which the final speeds are averaged
 
 CSV_COLUMNS = (
