@@ -9,6 +9,7 @@ a :class:`LinkError` naming the vehicle and the step.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 from comms.mission_item import MissionItem
@@ -20,10 +21,7 @@ from gcs_tools.protocols import (
     ParamClient,
     ParamRefused,
 )
-from gcs_tools.tlog import TlogWriter
 from gcs_tools.transport import (
-    DEFAULT_RETRIES,
-    DEFAULT_TIMEOUT,
     GCS_COMPID,
     GCS_SYSID,
     LinkError,
@@ -42,25 +40,17 @@ class VehicleLink(MavlinkTransport):
     """GCS side of the MAVLink link to the autopilot of vehicle ``sysid``: the transport,
     and the protocol clients as ``missions``, ``parameters`` and ``commands``."""
 
-    def __init__(
-        self,
-        sysid: int,
-        host: str,
-        port: int,
-        tlog: TlogWriter | None = None,
-        *,
-        timeout: float = DEFAULT_TIMEOUT,
-        retries: int = DEFAULT_RETRIES,
-        heartbeat_period: float = 1.0,
-        signing_key: bytes | None = None,
-        signing_link_id: int = 0,
-    ) -> None:
-        super().__init__(sysid, host, port, tlog, timeout=timeout, retries=retries,
-                         heartbeat_period=heartbeat_period, signing_key=signing_key,
-                         signing_link_id=signing_link_id)
-        self.missions = MissionClient(self)
-        self.parameters = ParamClient(self)
-        self.commands = CommandClient(self)
+    @functools.cached_property
+    def missions(self) -> MissionClient:
+        return MissionClient(self)
+
+    @functools.cached_property
+    def parameters(self) -> ParamClient:
+        return ParamClient(self)
+
+    @functools.cached_property
+    def commands(self) -> CommandClient:
+        return CommandClient(self)
 
     def upload_mission(self, waypoints_ned: Sequence[Sequence[float]]) -> None:
         """Upload NED waypoints (m) as the mission (:meth:`MissionClient.upload`)."""

@@ -173,23 +173,20 @@ class MissionClient:
     ) -> mavlink.MAVLink_message:
         """Send ``request`` until a matching mission message arrives (MISSION_ACK errors raise)."""
         link = self.link
-        for _ in range(link.retries + 1):
-            link.send(request)
-            deadline = time.monotonic() + link.timeout
-            while (msg := sub.get(deadline - time.monotonic())) is not None:
-                if not _for_us(msg):
-                    continue
-                if msg.get_type() == "MISSION_ACK":
-                    if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                        raise MissionError(
-                            link.sysid,
-                            f"mission download refused while waiting for {what}: "
-                            f"{enum_name('MAV_MISSION_RESULT', msg.type)}",
-                            msg.type,
-                        )
-                    continue
-                if match(msg):
-                    return msg
+        for msg in link.replies(sub, request):
+            if not _for_us(msg):
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise MissionError(
+                        link.sysid,
+                        f"mission download refused while waiting for {what}: "
+                        f"{enum_name('MAV_MISSION_RESULT', msg.type)}",
+                        msg.type,
+                    )
+                continue
+            if match(msg):
+                return msg
         raise LinkTimeout(
             link.sysid, f"no {what} after {link.retries + 1} tries of {link.timeout:g} s"
         )
@@ -208,12 +205,9 @@ class ParamClient:
         link = self.link
         t0 = time.time()
         with link.subscribe(("PARAM_VALUE",)) as sub:
-            for _ in range(link.retries + 1):
-                link.send(request)
-                deadline = time.monotonic() + link.timeout
-                while (msg := sub.get(deadline - time.monotonic())) is not None:
-                    if msg.param_id == name:
-                        return msg, link.texts_since(t0)
+            for msg in link.replies(sub, request):
+                if msg.param_id == name:
+                    return msg, link.texts_since(t0)
         raise LinkTimeout(
             link.sysid,
             f"{what}: no PARAM_VALUE after {link.retries + 1} tries of {link.timeout:g} s",

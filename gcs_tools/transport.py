@@ -32,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from types import TracebackType
+from typing import TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -127,6 +128,9 @@ def message_ids(types: Iterable[str]) -> frozenset[int]:
         raise ValueError(f"unknown MAVLink message type {e.args[0]!r}") from None
 
 
+_Link = TypeVar("_Link", bound="MavlinkTransport")
+
+
 class MavlinkTransport:
     """The UDP link to the autopilot of vehicle ``sysid``: socket, heartbeats, the receive
     thread, the tlog, listeners, and waiting for replies (:meth:`subscribe`).
@@ -184,7 +188,7 @@ class MavlinkTransport:
 
     # ---- lifecycle -------------------------------------------------------------------------
 
-    def start(self) -> MavlinkTransport:
+    def start(self: _Link) -> _Link:
         """Send the first HEARTBEAT and start the receive and heartbeat threads."""
         if self._threads:
             return self
@@ -204,7 +208,7 @@ class MavlinkTransport:
         self._threads.clear()
         self._sock.close()
 
-    def __enter__(self) -> MavlinkTransport:
+    def __enter__(self: _Link) -> _Link:
         return self.start()
 
     def __exit__(
@@ -369,6 +373,17 @@ class MavlinkTransport:
         finally:
             with self._subs_lock:
                 self._subs.remove(sub)
+
+    def replies(
+        self, sub: Subscription, request: mavlink.MAVLink_message
+    ) -> Iterator[mavlink.MAVLink_message]:
+        """Send ``request`` and yield what ``sub`` receives, sending it again after each
+        ``timeout`` without a message, ``retries`` times; ends when the tries are spent."""
+        for _ in range(self.retries + 1):
+            self.send(request)
+            deadline = time.monotonic() + self.timeout
+            while (msg := sub.get(deadline - time.monotonic())) is not None:
+                yield msg
 
     def texts_since(self, t0: float) -> list[str]:
         """The STATUSTEXTs received since wall time ``t0``."""
