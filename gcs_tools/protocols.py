@@ -69,6 +69,13 @@ def _for_us(msg: mavlink.MAVLink_message) -> bool:
     return getattr(msg, "mission_type", MISSION_TYPE) == MISSION_TYPE
 
 
+def _refused(link: MavlinkTransport, ack: mavlink.MAVLink_message, what: str,
+             why: str = "") -> MissionError:
+    """The error of a MISSION_ACK that refuses: ``what``, the result's name, ``why``."""
+    name = enum_name("MAV_MISSION_RESULT", ack.type)
+    return MissionError(link.sysid, f"{what}: {name}{why}", ack.type)
+
+
 class MissionClient:
     """The mission microservice: upload and read back the waypoints."""
 
@@ -111,12 +118,7 @@ class MissionClient:
                     continue
                 if msg.get_type() == "MISSION_ACK":
                     if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                        raise MissionError(
-                            link.sysid,
-                            "mission upload refused: "
-                            f"{enum_name('MAV_MISSION_RESULT', msg.type)}{link.why(t0)}",
-                            msg.type,
-                        )
+                        raise _refused(link, msg, "mission upload refused", link.why(t0))
                     if sent_upto < n - 1:
                         raise MissionError(
                             link.sysid,
@@ -178,12 +180,7 @@ class MissionClient:
                 continue
             if msg.get_type() == "MISSION_ACK":
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                    raise MissionError(
-                        link.sysid,
-                        f"mission download refused while waiting for {what}: "
-                        f"{enum_name('MAV_MISSION_RESULT', msg.type)}",
-                        msg.type,
-                    )
+                    raise _refused(link, msg, f"mission download refused while waiting for {what}")
                 continue
             if match(msg):
                 return msg
