@@ -1,4 +1,4 @@
-"""Which CPUs each process of a run may use (issue 5: a third faster on the 2-core bench machine).
+"""Which CPUs each process of a run may use (a third faster on the 2-core bench machine).
 
 Left to itself, Linux moves the plant and the autopilots between CPUs every few cycles, and
 each move starts a process on a CPU whose caches hold another process's data; on 2 vCPUs that

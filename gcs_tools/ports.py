@@ -1,6 +1,6 @@
 """Loopback port allocation and the contract's default ports.
 
-The contract (/work/shared/INTERFACES.md) fixes the default ports per vehicle j
+The contract (docs/INTERFACES.md) fixes the default ports per vehicle j
 (MAVLink system id j): the plant binds UDP 4560+j-1 for vehicle j (as PX4 SITL
 does), the autopilot binds UDP 14540+j-1 for a GCS, and (our choice) listens for
 Zenoh peers on TCP 7447+j-1.  Tests and parallel runs on one machine use
@@ -60,7 +60,7 @@ class PortAllocator:
     something else could take the port in between; drawing outside the ephemeral range rules
     out the usual culprit, the ephemeral ports the run's own processes (and every other
     program) get for their client sockets and Zenoh connections: with ports from ``bind(0)``
-    a 30-vehicle run lost one of its 90 ports in 1 of 7 starts here (issue 5). The ``issued``
+    a 30-vehicle run lost one of its 90 ports in 1 of 7 starts. The ``issued``
     set rules out handing a port out twice within one run (one allocator). Where the
     ephemeral range leaves no room below it, ports come from ``bind(0)``.
     """

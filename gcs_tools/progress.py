@@ -2,7 +2,7 @@
 from it (simulated time, real-time factor, worst cross-track and formation errors).
 
 :class:`LiveState` is a :class:`~gcs_tools.client.VehicleLink` frame listener (it reads the
-few fields it needs from the raw payloads, no message objects: issue 5): it keeps each
+few fields it needs from the raw payloads, no message objects): it keeps each
 vehicle's latest simulated time (``time_boot_ms``) and its reported ``e_y``, ``e_z`` and
 ``xi`` (``NAMED_VALUE_FLOAT``, autopilot/telemetry.py). The status line shows them as they
 arrive; the figures of the run report are computed from the tlog afterwards.
