@@ -20,12 +20,13 @@ from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
 from autopilot.formation import Formation, load_link_config
 from autopilot.gcs_link import GcsLink
 from autopilot.mission_store import MissionServer
-from autopilot.nominal_model import NominalModel
-from autopilot.params import MAX_VEHICLES, ParamStore
+from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
 from comms import hil
 from comms.config import ConfigError
 from comms.mavudp import load_signing_key
+from laws.nominal_model import NominalModel
+from scenario.defaults import MAX_VEHICLES
 
 PLANT_BASE_PORT = 4560
 DEFAULT_NICE = 5  # see _lower_priority

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from autopilot.nominal_model import NominalModel
+from laws.nominal_model import NominalModel
 
 #: Speed floor (m/s) for the fins' u^2 authority in the allocation (see module docstring).
 U_FLOOR = 0.3

@@ -1,6 +1,6 @@
 """Coordination I/O shell: the Zenoh bus, the simulated acoustic channel and the
-neighbour estimate, around the pure coordination law (3.51) of
-:mod:`autopilot.coordination`.
+neighbour estimate (:mod:`autopilot.neighbours`), around the pure coordination law (3.51) of
+:mod:`laws.coordination`.
 
 Per control step: take the samples the channel hands over at this simulated time, update
 the neighbour estimate (dead reckoning at u_d; silent neighbours dropped after the
@@ -14,14 +14,14 @@ line at the formation speed.
 Linkage check before arming (:meth:`Formation.linkage_problem`): an autopilot sees only its own
 row of the linkage matrix (its FORM_G_<i>), so each one answers its row on Zenoh
 (``formation/<fleet>/<sysid>/gamma``, comms.bus) and, when asked to arm, collects everyone's rows
-and checks what Theorem 3.5 needs of the whole matrix (:func:`check_linkage`): every vehicle of
-the fleet answered, the matrix is symmetric (gamma_ij = gamma_ji) and its graph connected. The
-fleet is the scenario's vehicles (``--comms``), else the vehicles that answer.
+and checks what Theorem 3.5 needs of the whole matrix (:func:`laws.linkage.check_linkage`):
+every vehicle of the fleet answered, the matrix is symmetric (gamma_ij = gamma_ji) and its
+graph connected. The fleet is the scenario's vehicles (``--comms``), else the vehicles that answer.
 
 Link statistics in telemetry (:meth:`Formation.link_summary`, NAMED_VALUE_FLOAT): ``lnk_sent``,
 ``lnk_rx``, ``lnk_lost``, ``lnk_late``, ``lnk_age``, ``lnk_nbrs`` (autopilot.telemetry), and
 ``lnk_rej`` (samples dropped as bad, from the future, with an implausible seq, from outside the
-fleet or the linkage, or replayed: comms.channel, autopilot.coordination) and ``lnk_blk``
+fleet or the linkage, or replayed: comms.channel, autopilot.neighbours) and ``lnk_blk``
 (samples lost in a ``comms.blackout`` window).
 """
 
@@ -29,92 +29,39 @@ from __future__ import annotations
 
 import argparse
 import logging
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from pathlib import Path
 
-import numpy as np
-import yaml
-
-from autopilot.coordination import NeighbourEstimator
-from autopilot.params import MAX_VEHICLES
+from autopilot.neighbours import NeighbourEstimator
 from comms.bus import FormationBus
-from comms.channel import FormationChannel
-from comms.config import ConfigError, LinkConfig, parse_comms
-from comms.graph import validate_gamma
+from comms.channel import FormationChannel, NeighbourBus
+from comms.config import LinkConfig, parse_comms
+from laws.linkage import Problem, check_linkage
+from scenario.defaults import MAX_VEHICLES
+from scenario.loader import load_fleet
 
 Notify = Callable[[str], None]
 ROW_QUERY_TIMEOUT = 0.5  # wall s to collect the linkage rows when arming (ms on loopback)
-Problem = tuple[str, bool]  # (reason, transient)
-
-
-def check_linkage(own: int, rows: Mapping[int, Mapping[int, float]],
-                  fleet: Sequence[int] | None) -> Problem | None:
-    """Whether the linkage matrix the rows make passes Section 3.5 / Theorem 3.5.
-
-    rows[i] = {k: gamma_ik} as vehicle i holds it (rows[own] this vehicle's). fleet: the ids
-    that must take part (None: the ids that answered and those this vehicle names). Returns
-    (reason, transient) for the first failed condition: a named vehicle outside the fleet, a
-    vehicle that has not answered yet (transient: it may be starting), an asymmetric pair (this
-    vehicle's first), a disconnected graph; else None.
-    """
-    own_row = rows[own]
-    ids = sorted(fleet) if fleet is not None else sorted(set(rows) | set(own_row) | {own})
-    for i in sorted(own_row):
-        if i not in ids:
-            return f"FORM_G_{i}: vehicle {i} is not in the fleet {ids}", False
-    missing = [i for i in ids if i not in rows]
-    if missing:
-        return (f"no linkage row (FORM_G_*) from vehicle(s) {', '.join(map(str, missing))} "
-                "over Zenoh yet", True)
-    for i, w in sorted(own_row.items()):
-        back = rows[i].get(own, 0.0)
-        if back != w:
-            return (f"linkage not symmetric: FORM_G_{i} = {w:g} here but vehicle {i} has "
-                    f"FORM_G_{own} = {back:g}"), False
-    gamma = np.array([[rows[i].get(k, 0.0) for k in ids] for i in ids])
-    try:
-        validate_gamma(gamma, ids)
-    except ValueError as e:
-        return str(e), False
-    return None
 
 
 def load_link_config(path: str | None, sysid: int) -> tuple[LinkConfig, list[int]]:
     """The ``comms`` section and the vehicle ids (for the TDMA slots) of a scenario file.
 
-    Every problem (unreadable file, bad YAML, a bad key) is a ConfigError naming it.
+    The file is read by the scenario loader (scenario.loader.load_fleet: the checks the plant
+    and the GCS apply), so every problem is the same ConfigError naming it. Without a file:
+    the default link model and every possible vehicle id.
     """
     if path is None:
         return parse_comms(None), list(range(1, MAX_VEHICLES + 1))
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except OSError as e:
-        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
-    except yaml.YAMLError as e:
-        raise ConfigError(path, f"not valid YAML: {e}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(path, "expected a mapping")
-    vehicles = data.get("vehicles", [])
-    if not isinstance(vehicles, list):
-        raise ConfigError("vehicles", f"expected a list, got {vehicles!r}")
-    ids = []
-    for n, v in enumerate(vehicles):
-        sid = v.get("id") if isinstance(v, dict) else None
-        if isinstance(sid, bool) or not isinstance(sid, int) or not 1 <= sid <= MAX_VEHICLES:
-            raise ConfigError(f"vehicles[{n}].id", f"expected an integer 1..{MAX_VEHICLES}, "
-                              f"got {sid!r}")
-        ids.append(sid)
-    if sysid not in ids:
-        ids.append(sysid)
-    return parse_comms(data.get("comms")), sorted(set(ids))
+    config, ids = load_fleet(path)
+    return config, sorted(set(ids) | {sysid})
 
 
 class Formation:
     """Vehicle j's side of the formation: its link to the neighbours and its u_c."""
 
     def __init__(self, sysid: int, config: LinkConfig, fleet_ids: list[int],
-                 bus: FormationBus | None, control_period: float, log: logging.Logger,
+                 bus: NeighbourBus | None, control_period: float, log: logging.Logger,
                  fleet_known: bool = False) -> None:
         self.sysid = sysid
         self.fleet_ids = list(fleet_ids)
@@ -159,20 +106,18 @@ class Formation:
         self.gamma = dict(gamma)
         if self.bus is not None:
             self.bus.set_neighbours(gamma)
-            publish = getattr(self.bus, "publish_gamma", None)  # in-process buses have none
-            if publish is not None:
-                publish(self.gamma)
+            self.bus.publish_gamma(self.gamma)
         self.log.info("formation links: %s", gamma or "none (u_c = u_d)")
 
     def linkage_problem(self) -> Problem | None:
         """:func:`check_linkage` on the rows every reachable vehicle answers now; None without
         a Zenoh bus (no neighbours can be heard, u_c = u_d)."""
-        query = getattr(self.bus, "query_gamma_rows", None)
-        if query is None:
+        if self.bus is None:
             return None
         if self.fleet_known and self.fleet_ids == [self.sysid] and not self.gamma:
             return None  # a fleet of one
-        rows = {i: row for i, row in query(ROW_QUERY_TIMEOUT).items() if i != self.sysid}
+        rows = {i: row for i, row in self.bus.query_gamma_rows(ROW_QUERY_TIMEOUT).items()
+                if i != self.sysid}
         rows[self.sysid] = dict(self.gamma)
         return check_linkage(self.sysid, rows, self.fleet_ids if self.fleet_known else None)
 
@@ -180,7 +125,7 @@ class Formation:
              pos: tuple[float, float, float]) -> tuple[float, float]:
         """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
         slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
-        here and the plant waits for the command only (issue 5)."""
+        and the plant waits for the command only."""
         samples = self.channel.poll(t, pos) if self.channel is not None else []
         for ev in self.estimator.update(t, samples):
             if ev.kind == "timeout":

@@ -28,83 +28,21 @@ is abandoned (``MAV_MISSION_OPERATION_CANCELLED`` to its GCS, ``STATUSTEXT``): t
 protocol is a conversation with a GCS, which runs on the wall clock, as its own timeouts do
 (it also runs while the simulated clock is held at t = 0).
 
-Supported items: ``MAV_CMD_NAV_WAYPOINT`` in ``MAV_FRAME_LOCAL_NED`` (north, east, down
-in metres) or a global frame (``MAV_FRAME_GLOBAL``, ``MAV_FRAME_GLOBAL_RELATIVE_ALT``,
-their ``_INT`` forms; altitude in metres, negative below the surface, as ArduSub does).
-In ``MISSION_ITEM_INT`` local x/y are metres * 1e4 and global x/y degrees * 1e7, as the
-MAVLink spec says (MAVProxy sends frame 3 inside ``MISSION_ITEM_INT`` too).
+Supported items, their frames, scaling and checks: :mod:`comms.mission_item`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.geodesy import Origin
+from comms.mission_item import MissionItem, check_item, encode_item, item_from_message
 
 M = mavlink2
-LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED,)
-GLOBAL_FRAMES = (
-    M.MAV_FRAME_GLOBAL,
-    M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    M.MAV_FRAME_GLOBAL_INT,
-    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-)
 UPLOAD_TIMEOUT = 5.0  # wall s without progress before an upload is abandoned
 RETRY_INTERVAL = 0.5  # wall s before an item is requested again
 MAX_ITEMS = 1000
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One mission item (a waypoint as uploaded, or as a GCS downloads it): x, y in metres
-    (local frames) or degrees (global), z in metres; param1-4 as sent (unused here)."""
-
-    seq: int
-    frame: int
-    command: int
-    x: float
-    y: float
-    z: float
-    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-
-    def to_ned(self, origin: Origin) -> tuple[float, float, float]:
-        if self.frame in LOCAL_FRAMES:
-            return (self.x, self.y, self.z)
-        return origin.to_ned(self.x, self.y, self.z)
-
-
-def item_from_message(msg: mavlink2.MAVLink_message) -> MissionItem:
-    """Decode MISSION_ITEM or MISSION_ITEM_INT into metres / degrees."""
-    x, y = float(msg.x), float(msg.y)
-    if msg.get_msgId() == M.MAVLINK_MSG_ID_MISSION_ITEM_INT:
-        scale = 1e-4 if msg.frame in LOCAL_FRAMES else 1e-7
-        x, y = x * scale, y * scale
-    return MissionItem(msg.seq, msg.frame, msg.command, x, y, float(msg.z))
-
-
-def check_item(item: MissionItem) -> tuple[int, str] | None:
-    """(MAV_MISSION_RESULT, reason) if the item cannot be flown, else None."""
-    if item.command != M.MAV_CMD_NAV_WAYPOINT:
-        return M.MAV_MISSION_UNSUPPORTED, f"item {item.seq}: command {item.command} unsupported"
-    if item.frame not in LOCAL_FRAMES + GLOBAL_FRAMES:
-        return M.MAV_MISSION_UNSUPPORTED_FRAME, f"item {item.seq}: frame {item.frame} unsupported"
-    is_global = item.frame in GLOBAL_FRAMES
-    lim_x, lim_y = (90.0, 180.0) if is_global else (1e6, 1e6)
-    unit = " deg" if is_global else " m"
-    for name, value, lim, result, u in (
-        ("x", item.x, lim_x, M.MAV_MISSION_INVALID_PARAM5_X, unit),
-        ("y", item.y, lim_y, M.MAV_MISSION_INVALID_PARAM6_Y, unit),
-        ("z", item.z, 12000.0, M.MAV_MISSION_INVALID_PARAM7, " m"),
-    ):
-        if not math.isfinite(value):
-            return result, f"item {item.seq}: {name}={value} invalid: not finite"
-        if abs(value) > lim:
-            return result, f"item {item.seq}: {name}={value} invalid: beyond +-{lim:g}{u}"
-    return None
 
 
 Send = Callable[[mavlink2.MAVLink_message, object], None]
@@ -279,18 +217,7 @@ class MissionServer:
         if not 0 <= msg.seq < len(self.items):
             self._ack(addr, peer, M.MAV_MISSION_INVALID_SEQUENCE)
             return
-        it = self.items[msg.seq]
-        if as_int:
-            scale = 1e4 if it.frame in LOCAL_FRAMES else 1e7
-            out = self._mav.mission_item_int_encode(
-                peer[0], peer[1], it.seq, it.frame, it.command, int(it.seq == 0), 1,
-                0.0, 0.0, 0.0, 0.0, int(round(it.x * scale)), int(round(it.y * scale)), it.z,
-            )
-        else:
-            out = self._mav.mission_item_encode(
-                peer[0], peer[1], it.seq, it.frame, it.command, int(it.seq == 0), 1,
-                0.0, 0.0, 0.0, 0.0, it.x, it.y, it.z,
-            )
+        out = encode_item(self._mav, peer[0], peer[1], self.items[msg.seq], as_int)
         self._send(out, addr)
 
 

@@ -11,11 +11,11 @@ envelope (3.50), the vehicle's own row of the linkage matrix) are checked at arm
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
-MAX_VEHICLES = 32
-"""FORM_G_1 .. FORM_G_32 exist, so a formation has at most 32 vehicles (system ids 1..32)."""
+from laws.cross_track import CrossTrackGains
+from scenario.defaults import BY_PARAM, GAIN_PARAMS, MAX_VEHICLES
 
 
 @dataclass(frozen=True)
@@ -42,25 +42,37 @@ def _p(name: str, default: float, lo: float, hi: float, doc: str,
     return ParamDef(name, default, lo, hi, lo_open, doc)
 
 
+def _tunable(name: str, lo: float, hi: float) -> ParamDef:
+    """A parameter of scenario.defaults.TUNABLES: its default and meaning come from there."""
+    t = BY_PARAM[name]
+    return ParamDef(name, t.default, lo, hi, True, t.doc)
+
+
 PARAM_DEFS: tuple[ParamDef, ...] = (
     _p("FORM_DX", 0.0, -1e4, 1e4, "along-track offset D_x of this vehicle in the formation, m"),
     _p("FORM_DY", 0.0, -1e4, 1e4, "cross-track offset D_y (to starboard), m"),
     _p("FORM_DZ", 0.0, -1e4, 1e4, "vertical offset D_z (down), m"),
-    _p("FORM_UD", 2.0, 0.0, 10.0, "desired formation speed u_d, m/s", lo_open=True),
-    _p("FORM_A", 1.0, 0.0, 10.0, "bound a of g(x) = 2a/pi atan(x), m/s", lo_open=True),
+    _tunable("FORM_UD", 0.0, 10.0),
+    _tunable("FORM_A", 0.0, 10.0),
     *(
         _p(f"FORM_G_{i}", 0.0, 0.0, 1e3, f"linkage weight gamma_ji to vehicle {i} (0 = no link)")
         for i in range(1, MAX_VEHICLES + 1)
     ),
-    _p("CTL_KU", 10.0, 0.0, 1e3, "surge gain k_u of (3.17), 1/s", lo_open=True),
-    _p("CTL_KTHETA", 3.0, 0.0, 1e3, "pitch gain k_theta of (3.19), 1/s", lo_open=True),
-    _p("CTL_KQ", 50.0, 0.0, 1e3, "pitch-rate gain k_q of (3.22), 1/s", lo_open=True),
-    _p("CTL_KPSI", 3.5, 0.0, 1e3, "yaw gain k_psi of (3.37), 1/s", lo_open=True),
-    _p("CTL_KR", 50.0, 0.0, 1e3, "yaw-rate gain k_r of (3.40), 1/s", lo_open=True),
-    _p("LOS_DELTA", 20.0, 0.0, 1e4, "LOS lookahead Delta of (3.16), m", lo_open=True),
-    _p("VEH_UMIN", 0.5, 0.0, 10.0, "speed envelope U_min of (3.49), m/s", lo_open=True),
-    _p("VEH_UMAX", 3.0, 0.0, 10.0, "speed envelope U_max of (3.49), m/s", lo_open=True),
+    _tunable("CTL_KU", 0.0, 1e3),
+    _tunable("CTL_KTHETA", 0.0, 1e3),
+    _tunable("CTL_KQ", 0.0, 1e3),
+    _tunable("CTL_KPSI", 0.0, 1e3),
+    _tunable("CTL_KR", 0.0, 1e3),
+    _tunable("LOS_DELTA", 0.0, 1e4),
+    _tunable("VEH_UMIN", 0.0, 10.0),
+    _tunable("VEH_UMAX", 0.0, 10.0),
 )
+
+
+def cross_track_gains(values: Mapping[str, float]) -> CrossTrackGains:
+    """The gains of the cross-track laws from parameter values (CTL_*, LOS_DELTA)."""
+    return CrossTrackGains(**{t.symbol: values[t.param] for t in GAIN_PARAMS})
+
 
 CrossCheck = Callable[[str, float, dict[str, float]], str | None]
 """Extra check on a new value given all current values; returns a reason to refuse."""

@@ -1,15 +1,10 @@
-"""Path frames of a waypoint mission and the per-vehicle path tracker (design notes, "Path frame").
+"""The per-vehicle path tracker: the active segment and the path-relative state of one vehicle.
 
-Segment k runs from waypoint W_k to W_{k+1}. Its path frame: x along the segment (3D, any
-heading), y horizontal and perpendicular to starboard, z = x cross y (down for a horizontal
-segment). The paper states its laws in an inertial frame whose x axis is the desired line
-(Section 3.2.2); path frame k plays that role while segment k is active.
-
-Vehicle j's own line is segment k shifted by (D_y, D_z) in path frame k, so the cross-track errors
-of (3.14) are e_y = y_p - D_y, e_z = z_p - D_z with (x_p, y_p, z_p) the vehicle position in path
-frame k relative to W_k. The along-path coordinate on the formation reference path is
-x = S_k + x_p (S_k: length of the segments before k), and the value a vehicle publishes to its
-neighbours is xi = x - D_x (design notes, "Vehicle <-> vehicle"; used by (3.51)).
+Path frames, segments and cross-track errors are :mod:`geometry.path` (shared with the plant
+and the tools); this module keeps the state only a vehicle has: which segment is active
+(it only moves forward) and the vehicle's formation offset (D_x, D_y, D_z). The value a
+vehicle publishes to its neighbours is xi = x - D_x (design notes, "Vehicle <-> vehicle";
+used by (3.51)).
 
 Limitation: the laws assume zero roll relative to the path frame. For a horizontal segment and a
 vehicle with zero roll this holds exactly; on a sloped segment a heading offset from the line
@@ -19,98 +14,13 @@ shows up as a small relative roll that the 5-DOF laws ignore.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-from autopilot.navigation import Rot, Vec3, rotation_to_euler
-
-#: Segments shorter than this (m) are rejected as zero-length.
-MIN_SEGMENT_LENGTH = 1e-3
-#: A segment whose horizontal extent is below this fraction of its length counts as vertical.
-VERTICAL_TOLERANCE = 1e-6
-
-
-@dataclass(frozen=True, slots=True)
-class Segment:
-    """Segment k: start W_k, unit axes of path frame k in NED, length L_k, start arc length S_k."""
-
-    k: int
-    start: Vec3
-    end: Vec3
-    length: float
-    s_start: float
-    x_axis: Vec3
-    y_axis: Vec3
-    z_axis: Vec3
-
-    @property
-    def R_p(self) -> Rot:
-        """Rotation path frame k -> NED (columns are the path axes)."""
-        x, y, z = self.x_axis, self.y_axis, self.z_axis
-        return ((x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]))
-
-    def to_path(self, pos_ned: Sequence[float]) -> Vec3:
-        """(x_p, y_p, z_p): position in path frame k relative to W_k."""
-        dn = pos_ned[0] - self.start[0]
-        de = pos_ned[1] - self.start[1]
-        dd = pos_ned[2] - self.start[2]
-        x, y, z = self.x_axis, self.y_axis, self.z_axis
-        return (
-            x[0] * dn + x[1] * de + x[2] * dd,
-            y[0] * dn + y[1] * de + y[2] * dd,
-            z[0] * dn + z[1] * de + z[2] * dd,
-        )
-
-
-class Path:
-    """Straight-line segments between NED waypoints (m) of the formation reference point."""
-
-    def __init__(self, waypoints_ned: Iterable[Sequence[float]]) -> None:
-        points: list[Vec3] = []
-        for i, wp in enumerate(waypoints_ned):
-            if len(wp) != 3:
-                raise ValueError(f"waypoint {i} must be (north, east, down), got {wp!r}")
-            n, e, d = (float(c) for c in wp)
-            if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(d)):
-                raise ValueError(f"waypoint {i} is not finite: {wp!r}")
-            points.append((n, e, d))
-        if len(points) < 2:
-            raise ValueError(f"a path needs at least 2 waypoints, got {len(points)}")
-        segments: list[Segment] = []
-        s = 0.0
-        for k in range(len(points) - 1):
-            seg = _make_segment(k, points[k], points[k + 1], s)
-            segments.append(seg)
-            s += seg.length
-        self.waypoints: tuple[Vec3, ...] = tuple(points)
-        self.segments: tuple[Segment, ...] = tuple(segments)
-        self.total_length: float = s
-
-    def __len__(self) -> int:
-        return len(self.segments)
-
-    def __repr__(self) -> str:
-        return f"Path({list(self.waypoints)!r})"
-
-
-def _make_segment(k: int, a: Vec3, b: Vec3, s_start: float) -> Segment:
-    dn, de, dd = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    length = math.sqrt(dn * dn + de * de + dd * dd)
-    if length < MIN_SEGMENT_LENGTH:
-        raise ValueError(
-            f"waypoints {k} and {k + 1} coincide ({a!r}, {b!r}): zero-length segment {k}"
-        )
-    horiz = math.hypot(dn, de)
-    if horiz < VERTICAL_TOLERANCE * length:
-        raise ValueError(
-            f"segment {k} from waypoint {k} to {k + 1} is vertical: its path frame "
-            "(y horizontal to starboard) is undefined and an AUV cannot follow it"
-        )
-    x = (dn / length, de / length, dd / length)
-    y = (-de / horiz, dn / horiz, 0.0)
-    # z = x cross y (y_d = 0), completing a right-handed frame; down for a level segment.
-    z = (-x[2] * y[1], x[2] * y[0], x[0] * y[1] - x[1] * y[0])
-    return Segment(k, a, b, length, s_start, x, y, z)
+from autopilot.navigation import NavState
+from geometry.path import Path, select_segment
+from geometry.rotations import Rot, Vec3, rotation_to_euler
+from laws.cross_track import PathRelative
 
 
 @dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
@@ -193,7 +103,7 @@ class PathTracker:
     def update(self, pos_ned: Sequence[float], R_nb: Sequence[Sequence[float]]) -> PathState:
         """Path-relative state for NED position ``pos_ned`` and attitude ``R_nb`` (body->NED)."""
         k_old = self._k
-        seg, (x_p, y_p, z_p) = _select_segment(self.path.segments, k_old, pos_ned)
+        seg, (x_p, y_p, z_p) = select_segment(self.path.segments, k_old, pos_ned)
         self._k = seg.k
         reached = tuple(range(k_old + 1, seg.k + 1))
         dx, dy, dz = self._offset
@@ -230,52 +140,21 @@ class PathTracker:
         )
 
 
-def _select_segment(
-    segments: Sequence[Segment], k: int, pos_ned: Sequence[float]
-) -> tuple[Segment, Vec3]:
-    """Advance from segment k while x_p >= L_k (never past the last one)."""
-    seg = segments[k]
-    p = seg.to_path(pos_ned)
-    last = len(segments) - 1
-    while seg.k < last and p[0] >= seg.length:
-        seg = segments[seg.k + 1]
-        p = seg.to_path(pos_ned)
-    return seg, p
-
-
-@dataclass(slots=True)  # made every control step: not frozen (its __init__ is 2x slower)
-class CrossTrackError:
-    """(e_y, e_z) of (3.14), along-path x = S_k + x_p, and the segment k it was measured on."""
-
-    e_y: float
-    e_z: float
-    x: float
-    k: int
-
-
-def cross_track_error(
-    path: Path, offset: Sequence[float], pos_ned: Sequence[float], k_min: int = 0
-) -> CrossTrackError:
-    """Cross-track error of a (logged) position against the vehicle's own line.
-
-    Chooses the segment as :class:`PathTracker` does: starting at ``k_min``, advance while
-    x_p >= L_k. A tracker never goes back, so when evaluating a time series pass the previous
-    result's ``k`` as ``k_min`` (or use :func:`cross_track_errors`) to get the tracker's choice.
-    """
-    if not 0 <= k_min < len(path.segments):
-        raise ValueError(f"k_min {k_min} out of range 0..{len(path.segments) - 1}")
-    seg, (x_p, y_p, z_p) = _select_segment(path.segments, k_min, pos_ned)
-    return CrossTrackError(e_y=y_p - offset[1], e_z=z_p - offset[2], x=seg.s_start + x_p, k=seg.k)
-
-
-def cross_track_errors(
-    path: Path, offset: Sequence[float], positions: Iterable[Sequence[float]]
-) -> list[CrossTrackError]:
-    """:func:`cross_track_error` along a time-ordered series of positions (monotone segments)."""
-    out: list[CrossTrackError] = []
-    k = 0
-    for pos in positions:
-        err = cross_track_error(path, offset, pos, k)
-        k = err.k
-        out.append(err)
-    return out
+def path_relative(nav: NavState, ps: PathState) -> PathRelative:
+    """The state the laws see (laws.cross_track.PathRelative), from the navigation solution
+    and the tracker's output for the same sample."""
+    return PathRelative(
+        e_y=ps.e_y,
+        e_z=ps.e_z,
+        theta=ps.theta,
+        psi=ps.psi,
+        u=nav.u,
+        v=nav.v,
+        w=nav.w,
+        q=nav.q,
+        r=nav.r,
+        u_dot=nav.u_dot,
+        v_dot=nav.v_dot,
+        w_dot=nav.w_dot,
+        theta_ned=nav.theta,
+    )

@@ -1,4 +1,7 @@
-"""Telemetry streams and their rates, in simulated time.
+"""Telemetry: the messages a vehicle reports to its ground stations, and their rates.
+
+The builders below turn the vehicle's state (navigation solution, path state, law outputs,
+formation figures) into MAVLink messages; autopilot.vehicle decides when to send them.
 
 Default rates (Hz of simulated time; ``MAV_CMD_SET_MESSAGE_INTERVAL`` changes them):
 
@@ -25,9 +28,18 @@ position streams also go out at 1 Hz of wall time so a map shows the vehicles).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 from pymavlink.dialects.v20 import common as mavlink2
 
+from autopilot.gcs_link import Outgoing
+from autopilot.navigation import NavState
+from autopilot.path import PathState
 from comms.mavframe import Encoder
+from geometry.geodesy import Origin
+from geometry.path import Path
+from laws.cross_track import CrossTrackOutput
 
 M = mavlink2
 
@@ -86,3 +98,91 @@ class StreamScheduler:
                 self._next[k] = (int((t + 1e-9) / iv) + 1) * iv
         self.next_due = min(self._next.values(), default=float("inf"))
         return out
+
+
+def heartbeat(mav: mavlink2.MAVLink, base_mode: int, custom_mode: int,
+              armed: bool) -> mavlink2.MAVLink_heartbeat_message:
+    status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
+    return mav.heartbeat_encode(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base_mode,
+                                custom_mode, status)
+
+
+def sys_status(mav: mavlink2.MAVLink, navigating: bool,
+               bad_packets: int) -> mavlink2.MAVLink_sys_status_message:
+    """The gyro and accelerometer are present and enabled; healthy while navigation data
+    comes in. ``bad_packets`` goes out as the link's drop count."""
+    sensors = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    health = sensors if navigating else 0
+    return mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1,
+                                 0, bad_packets & 0xFFFF, 0, 0, 0, 0)
+
+
+def mission_current(mav: mavlink2.MAVLink, segment: int, count: int,
+                    auto: bool) -> mavlink2.MAVLink_message:
+    """The current waypoint: the end of the active segment."""
+    state = M.MISSION_STATE_ACTIVE if auto else M.MISSION_STATE_NOT_STARTED
+    return mav.mission_current_encode(segment + 1, count, state)
+
+
+def origin_messages(mav: mavlink2.MAVLink, o: Origin) -> list[mavlink2.MAVLink_message]:
+    """GPS_GLOBAL_ORIGIN and HOME_POSITION of the scenario's origin."""
+    lat, lon, alt = int(o.lat * 1e7), int(o.lon * 1e7), int(o.alt * 1000)
+    return [
+        mav.gps_global_origin_encode(lat, lon, alt, 0),
+        mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                 0.0, 0.0, 0.0, 0),
+    ]
+
+
+def vel_ned(nav: NavState) -> tuple[float, float, float]:
+    """Velocity over ground in NED: R_nb (u, v, w)."""
+    r0, r1, r2 = nav.R_nb
+    return (r0[0] * nav.u + r0[1] * nav.v + r0[2] * nav.w,
+            r1[0] * nav.u + r1[1] * nav.v + r1[2] * nav.w,
+            r2[0] * nav.u + r2[1] * nav.v + r2[2] * nav.w)
+
+
+def position_stream(sid: int, t: float, nav: NavState,
+                    origin: Origin | None) -> list[Outgoing] | None:
+    """ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (with an origin) at simulated time t;
+    None if ``sid`` is not one of them."""
+    tb = int(round(t * 1000))
+    if sid == M.MAVLINK_MSG_ID_ATTITUDE:
+        return [ATTITUDE(tb, nav.phi, nav.theta, nav.psi, nav.p, nav.q, nav.r)]
+    if sid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        vn, ve, vd = vel_ned(nav)
+        return [LOCAL_POSITION_NED(tb, nav.pos[0], nav.pos[1], nav.pos[2], vn, ve, vd)]
+    if sid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        if origin is None:
+            return []
+        lat, lon, alt = origin.to_geodetic(*nav.pos)
+        vn, ve, vd = vel_ned(nav)
+        hdg = int(round(math.degrees(nav.psi) % 360.0 * 100)) % 36000
+        return [GLOBAL_POSITION_INT(
+            tb, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            int(round((alt - origin.alt) * 1000)),
+            int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), hdg)]
+    return None
+
+
+def control_stream(sid: int, t: float, nav: NavState, ps: PathState, out: CrossTrackOutput,
+                   path: Path | None, u_c: float, formation_error: float,
+                   link_summary: Callable[[float], list[tuple[str, float]]]) -> list[Outgoing]:
+    """NAV_CONTROLLER_OUTPUT, the formation NAMED_VALUE_FLOATs and the link statistics of a
+    running vehicle at simulated time t (see the table above); [] for another ``sid``."""
+    tb = int(round(t * 1000))
+    if sid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
+        seg = path.segments[ps.k] if path is not None else None
+        to_end = max(0.0, seg.length - ps.x_p) if seg is not None else 0.0
+        heading = math.degrees(math.atan2(seg.x_axis[1], seg.x_axis[0])) if seg else 0.0
+        return [NAV_CONTROLLER_OUTPUT(
+            0.0, math.degrees(out.theta_los), int(round(heading + math.degrees(out.psi_los))),
+            int(round(heading)), min(65535, int(to_end)), ps.e_z, nav.u - u_c,
+            math.hypot(ps.e_y, ps.e_z))]
+    if sid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+        values = ((b"u_c", u_c), (b"x_along", ps.x), (b"xi", ps.xi), (b"e_y", ps.e_y),
+                  (b"e_z", ps.e_z), (b"form_err", formation_error))
+        return [NAMED_VALUE_FLOAT(tb, n, v) for n, v in values]
+    if sid == LINK_STATS:
+        return [NAMED_VALUE_FLOAT(tb, n.encode(), v) for n, v in link_summary(t)]
+    return []

@@ -29,19 +29,20 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import telemetry as tm
 from autopilot.allocation import allocate
-from autopilot.cross_track import CrossTrackGains, cross_track_control, path_relative
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT, LinkWatch
 from autopilot.formation import Formation
 from autopilot.gcs_link import GcsLink, Outgoing
-from autopilot.geodesy import Origin
-from autopilot.mission_store import MissionItem
 from autopilot.navigation import NavState, nav_from_sensors
-from autopilot.nominal_model import NominalModel
-from autopilot.params import ParamStore
-from autopilot.path import Path, PathState, PathTracker
+from autopilot.params import ParamStore, cross_track_gains
+from autopilot.path import PathState, PathTracker, path_relative
 from autopilot.telemetry import LINK_STATS, StreamScheduler
-from comms.graph import validate_speed
 from comms.hil import ARMED_AUTO, SensorSample
+from comms.mission_item import MissionItem
+from geometry.geodesy import Origin
+from geometry.path import Path
+from laws.cross_track import cross_track_control
+from laws.linkage import validate_speed
+from laws.nominal_model import NominalModel
 
 M = mavlink2
 MODE_AUTO = 3
@@ -82,7 +83,7 @@ class Vehicle:
         self.last_out = None
         self.streams = StreamScheduler()
         self._derived_version = -1
-        self._gains = CrossTrackGains()
+        self._gains = cross_track_gains(params.values)
         self.rejected_sensor = 0  # samples not steered on (see the module docstring)
         self.nonfinite_output = 0
         self._next_stats_log = 0.0
@@ -95,10 +96,7 @@ class Vehicle:
         if self._derived_version == self.params.version:
             return
         p = self.params
-        self._gains = CrossTrackGains(
-            k_u=p["CTL_KU"], k_theta=p["CTL_KTHETA"], k_q=p["CTL_KQ"],
-            k_psi=p["CTL_KPSI"], k_r=p["CTL_KR"], delta=p["LOS_DELTA"],
-        )
+        self._gains = cross_track_gains(p.values)
         self.model = replace(self.model, U_MIN=p["VEH_UMIN"], U_MAX=p["VEH_UMAX"])
         if self.tracker is not None:
             self.tracker.offset = self.offset
@@ -382,24 +380,17 @@ class Vehicle:
 
     def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
         assert self.gcs is not None
-        status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
-        return self.gcs.mav.heartbeat_encode(
-            M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, self.mode_flags,
-            MODE_AUTO if self.auto else MODE_MANUAL, status,
-        )
+        return tm.heartbeat(self.gcs.mav, self.mode_flags,
+                            MODE_AUTO if self.auto else MODE_MANUAL, self.armed)
 
     def sys_status(self) -> mavlink2.MAVLink_sys_status_message:
         assert self.gcs is not None
-        sensors = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-        health = sensors if self.nav is not None else 0
-        return self.gcs.mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1,
-                                              0, self.gcs.bad_packets & 0xFFFF, 0, 0, 0, 0)
+        return tm.sys_status(self.gcs.mav, self.nav is not None, self.gcs.bad_packets)
 
     def _mission_current(self) -> mavlink2.MAVLink_message:
         assert self.gcs is not None
         seg = self.pstate.k if self.pstate is not None else 0
-        state = M.MISSION_STATE_ACTIVE if self.auto else M.MISSION_STATE_NOT_STARTED
-        return self.gcs.mav.mission_current_encode(seg + 1, len(self.items), state)
+        return tm.mission_current(self.gcs.mav, seg, len(self.items), self.auto)
 
     def greeting(self) -> list[mavlink2.MAVLink_message]:
         """GcsLink: a new ground station gets GPS_GLOBAL_ORIGIN and HOME_POSITION at once."""
@@ -415,13 +406,7 @@ class Vehicle:
 
     def _origin_messages(self) -> list[mavlink2.MAVLink_message]:
         assert self.gcs is not None and self.origin is not None
-        o, mav = self.origin, self.gcs.mav
-        lat, lon, alt = int(o.lat * 1e7), int(o.lon * 1e7), int(o.alt * 1000)
-        return [
-            mav.gps_global_origin_encode(lat, lon, alt, 0),
-            mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                     0.0, 0.0, 0.0, 0),
-        ]
+        return tm.origin_messages(self.gcs.mav, self.origin)
 
     def _request_message(self, msg_id: int) -> tuple[int, str | None]:
         if self.gcs is None:
@@ -472,51 +457,16 @@ class Vehicle:
         nav, gcs = self.nav, self.gcs
         if nav is None or gcs is None:
             return []
-        tb = int(round(self.t * 1000))
-        if sid == M.MAVLINK_MSG_ID_ATTITUDE:
-            return [tm.ATTITUDE(tb, nav.phi, nav.theta, nav.psi, nav.p, nav.q, nav.r)]
-        if sid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            vn, ve, vd = _vel_ned(nav)
-            return [tm.LOCAL_POSITION_NED(tb, nav.pos[0], nav.pos[1], nav.pos[2], vn, ve, vd)]
-        if sid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            if self.origin is None:
-                return []
-            lat, lon, alt = self.origin.to_geodetic(*nav.pos)
-            vn, ve, vd = _vel_ned(nav)
-            hdg = int(round(math.degrees(nav.psi) % 360.0 * 100)) % 36000
-            return [tm.GLOBAL_POSITION_INT(
-                tb, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                int(round((alt - self.origin.alt) * 1000)),
-                int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), hdg)]
+        msgs = tm.position_stream(sid, self.t, nav, self.origin)
+        if msgs is not None:
+            return msgs
         if sid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             return [self._mission_current()]
         ps, out = self.pstate, self.last_out
         if ps is None or out is None:
             return []
-        if sid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
-            seg = self.path.segments[ps.k] if self.path is not None else None
-            to_end = max(0.0, seg.length - ps.x_p) if seg is not None else 0.0
-            heading = math.degrees(math.atan2(seg.x_axis[1], seg.x_axis[0])) if seg else 0.0
-            return [tm.NAV_CONTROLLER_OUTPUT(
-                0.0, math.degrees(out.theta_los), int(round(heading + math.degrees(out.psi_los))),
-                int(round(heading)), min(65535, int(to_end)), ps.e_z, nav.u - self.u_c,
-                math.hypot(ps.e_y, ps.e_z))]
-        if sid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-            values = ((b"u_c", self.u_c), (b"x_along", ps.x), (b"xi", ps.xi), (b"e_y", ps.e_y),
-                      (b"e_z", ps.e_z), (b"form_err", self.formation.error))
-            return [tm.NAMED_VALUE_FLOAT(tb, n, v) for n, v in values]
-        if sid == LINK_STATS:
-            return [tm.NAMED_VALUE_FLOAT(tb, n.encode(), v)
-                    for n, v in self.formation.link_summary(self.t)]
-        return []
-
-
-def _vel_ned(nav: NavState) -> tuple[float, float, float]:
-    """Velocity over ground in NED: R_nb (u, v, w)."""
-    r0, r1, r2 = nav.R_nb
-    return (r0[0] * nav.u + r0[1] * nav.v + r0[2] * nav.w,
-            r1[0] * nav.u + r1[1] * nav.v + r1[2] * nav.w,
-            r2[0] * nav.u + r2[1] * nav.v + r2[2] * nav.w)
+        return tm.control_stream(sid, self.t, nav, ps, out, self.path, self.u_c,
+                                 self.formation.error, self.formation.link_summary)
 
 
 def _param(prm: tuple[float, ...], k: int) -> float:

@@ -6,7 +6,7 @@ maximum):
 * ``paper``: scenarios/paper-fig3.4.yaml, 300 s simulated, the full SITL as a user runs it:
   ``gcs_tools/mission.py --ports auto`` (plant, three autopilots, Zenoh, lockstep, the GCS
   recording the tlog, then its report).
-* ``inprocess``: the same scenario's closed loop in one process (plant_sim.inprocess: same
+* ``inprocess``: the same scenario's closed loop in one process (bench.inprocess: same
   World, same Vehicle code, no sockets, no telemetry), the floor of the SITL's overhead;
   ``paper_over_inprocess`` = paper wall / inprocess wall.
 * ``transport``: the paper's plant in lockstep with three stand-in autopilots that answer every
@@ -194,9 +194,9 @@ def transport_run(scenario: Path, work: Path, extra: list[str] = ()) -> dict[str
 
 def inprocess_run(scenario: Path, work: Path) -> dict[str, Any]:
     code, total, kinds = _monitored(
-        [sys.executable, "-m", "plant_sim.inprocess", str(scenario)], ROOT, work / "out.json")
+        [sys.executable, "-m", "bench.inprocess", str(scenario)], ROOT, work / "out.json")
     if code != 0:
-        return {"error": f"plant_sim.inprocess exited {code}"}
+        return {"error": f"bench.inprocess exited {code}"}
     res = json.loads((work / "out.json").read_text())
     return {
         "wall_s": res["wall_s"],

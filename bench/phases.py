@@ -153,8 +153,10 @@ def main(argv: list[str] | None = None) -> int:
                     "the time other processes ran meanwhile (each timer costs ~1 us more)")
     args = ap.parse_args(argv)
 
-    from gcs_tools.mission import Launcher, Run, RunOptions
-    from plant_sim.scenario import load_scenario
+    from gcs_tools.launch import Launcher
+    from gcs_tools.run_options import RunOptions
+    from gcs_tools.runner import Run
+    from scenario.loader import load_scenario
 
     sc = load_scenario(args.scenario)
     if args.duration:

@@ -5,7 +5,7 @@ last ``VmHWM`` (the kernel's peak resident set size of that process: it only gro
 sample before the process exits is its peak up to at most one period of growth) and the last
 utime + stime (``/proc/PID/stat`` fields 14 and 15, clock ticks). Processes are grouped into
 kinds by their command line: ``plant`` (``-m plant_sim``), ``autopilot`` (``-m autopilot``),
-``inprocess`` (``-m plant_sim.inprocess``), ``gcs`` (``mission.py``, or any other root) and
+``inprocess`` (``-m bench.inprocess``), ``gcs`` (``mission.py``, or any other root) and
 ``other``. Without /proc every figure is None.
 """
 
@@ -20,7 +20,7 @@ _PROC = Path("/proc")
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
-KINDS = {"plant_sim": "plant", "autopilot": "autopilot", "plant_sim.inprocess": "inprocess"}
+KINDS = {"plant_sim": "plant", "autopilot": "autopilot", "bench.inprocess": "inprocess"}
 
 
 def kind_of(cmdline: list[str]) -> str:

@@ -7,7 +7,8 @@ arrives, holds it in a heap until its due time in simulated time, and hands over
 
 The bus is injected (anything with publish/drain/drain_events, see :class:`Bus`):
 comms.bus.FormationBus in the autopilot, :class:`MemoryNetwork` buses in one process (unit tests,
-simulations without Zenoh).
+the in-process loop of bench.inprocess). Both also have what the autopilot's formation calls
+besides (:class:`NeighbourBus`).
 
 The link decision is taken when the packet leaves the bus, with the receiver's position of that
 step; the per-link random draws follow the sender's order (Zenoh keeps a publisher's order), so
@@ -60,9 +61,21 @@ half a millisecond after the same instant computed by the receiver from its own 
 
 
 class Bus(Protocol):
+    """What the channel calls: publish its samples, drain what arrived and the bus's events."""
+
     def publish(self, payload: bytes) -> None: ...
     def drain(self) -> list[tuple[int, bytes, float]]: ...
     def drain_events(self) -> list[Any]: ...
+
+
+class NeighbourBus(Bus, Protocol):
+    """A :class:`Bus` as autopilot.formation.Formation uses it: it also subscribes to the
+    neighbours the linkage names, and shares each vehicle's linkage row (its FORM_G_<i>) so an
+    arming vehicle can check the whole matrix (Theorem 3.5)."""
+
+    def set_neighbours(self, neighbours: Iterable[int]) -> None: ...
+    def publish_gamma(self, row: dict[int, float]) -> None: ...
+    def query_gamma_rows(self, timeout: float) -> dict[int, dict[int, float]]: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,6 +238,7 @@ class MemoryNetwork:
 
     def __init__(self) -> None:
         self._buses: list[MemoryBus] = []
+        self.gamma_rows: dict[int, dict[int, float]] = {}  # published linkage rows, by sysid
 
     def bus(self, sysid: int, neighbours: Iterable[int]) -> MemoryBus:
         bus = MemoryBus(self, sysid, neighbours)
@@ -238,7 +252,8 @@ class MemoryNetwork:
 
 
 class MemoryBus:
-    """One vehicle's bus on a :class:`MemoryNetwork` (wall time reported as 0.0)."""
+    """One vehicle's bus on a :class:`MemoryNetwork` (wall time reported as 0.0); a
+    :class:`NeighbourBus`."""
 
     def __init__(self, network: MemoryNetwork, sysid: int, neighbours: Iterable[int]) -> None:
         self._network = network
@@ -257,3 +272,13 @@ class MemoryBus:
 
     def drain_events(self) -> list[Any]:
         return []
+
+    def set_neighbours(self, neighbours: Iterable[int]) -> None:
+        self.neighbours = frozenset(neighbours) - {self.sysid}
+
+    def publish_gamma(self, row: dict[int, float]) -> None:
+        self._network.gamma_rows[self.sysid] = dict(row)
+
+    def query_gamma_rows(self, timeout: float) -> dict[int, dict[int, float]]:
+        """Every published linkage row (at once: ``timeout`` is not needed in one process)."""
+        return {i: dict(row) for i, row in self._network.gamma_rows.items()}

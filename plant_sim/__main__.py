@@ -9,9 +9,9 @@ import signal
 import sys
 
 from comms.config import ConfigError
-from plant_sim.scenario import load_scenario
 from plant_sim.server import PlantServer
 from plant_sim.world import World
+from scenario.loader import load_scenario
 
 PLANT_BASE_PORT = 4560
 

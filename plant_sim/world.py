@@ -10,12 +10,12 @@ import math
 
 import numpy as np
 
-from autopilot.path import Path
 from comms.hil import SensorSample
+from geometry.path import Path
 from plant_sim import dynamics as dyn
 from plant_sim.remus100 import params_to_array, remus100
-from plant_sim.scenario import Scenario
 from plant_sim.sensors import SensorNoise, euler_to_quaternion
+from scenario.model import Scenario
 
 
 def initial_states(sc: Scenario) -> np.ndarray:

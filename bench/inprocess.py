@@ -8,13 +8,14 @@ their commands back to the world. The inter-vehicle link is a
 :class:`~comms.channel.MemoryNetwork` instead of Zenoh (instant delivery, so in lockstep a sample
 is never late, while over Zenoh it may be); the simulated loss, latency and TDMA period are the
 same. Set-up follows ``gcs_tools/mission.py``: the scenario's path as a local-NED mission, the
-same parameters (:func:`gcs_tools.mission.vehicle_parameters`), origin, arm, mission start.
+same parameters (:func:`scenario.parameters.vehicle_parameters`), origin, arm, mission start.
 
 The MAVLink link carries the sensor values and commands as float32; ``quantize=True``
 (default) rounds them the same way, so the vehicles see exactly the numbers they see in SITL.
 No telemetry is encoded (no GCS is attached: ``Vehicle.gcs`` is None).
 
-``python -m plant_sim.inprocess SCENARIO [--duration S]`` runs one and prints its timing.
+``python -m bench.inprocess SCENARIO [--duration S]`` runs one and prints its timing. It lives
+in bench/ because it needs both sides, the plant and the autopilot, in one process.
 """
 
 from __future__ import annotations
@@ -27,46 +28,25 @@ import math
 import struct
 import sys
 import time
-from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.formation import Formation
-from autopilot.mission_store import MissionItem
-from autopilot.nominal_model import NominalModel
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
-from comms.channel import MemoryBus, MemoryNetwork
+from comms.channel import MemoryNetwork
 from comms.hil import SensorSample
-from gcs_tools.mission import vehicle_parameters
-from plant_sim.scenario import Scenario, load_scenario
+from comms.mission_item import waypoint
+from laws.nominal_model import NominalModel
 from plant_sim.world import World
+from scenario.loader import load_scenario
+from scenario.model import Scenario
+from scenario.parameters import vehicle_parameters
 
 _F32_SENSORS = struct.Struct("<16f")
 _F32_COMMAND = struct.Struct("<3f")
-
-
-class MemoryFormationBus:
-    """A :class:`~comms.channel.MemoryBus` with the ``set_neighbours`` of
-    :class:`comms.bus.FormationBus`, which :class:`~autopilot.formation.Formation` calls when
-    the ``FORM_G_<i>`` parameters change."""
-
-    def __init__(self, bus: MemoryBus) -> None:
-        self._bus = bus
-
-    def set_neighbours(self, neighbours: Iterable[int]) -> None:
-        self._bus.neighbours = frozenset(neighbours) - {self._bus.sysid}
-
-    def publish(self, payload: bytes) -> None:
-        self._bus.publish(payload)
-
-    def drain(self) -> list[tuple[int, bytes, float]]:
-        return self._bus.drain()
-
-    def drain_events(self) -> list[Any]:
-        return []
 
 
 def quantize_sample(s: SensorSample) -> SensorSample:
@@ -80,20 +60,20 @@ def make_vehicle(sc: Scenario, sysid: int, network: MemoryNetwork,
                  log: logging.Logger) -> Vehicle:
     """Vehicle ``sysid`` configured as mission.py configures it (mission, parameters, origin).
 
-    Parameters are set in mission.py's order; a refusal raises ValueError naming it.
+    Parameters are set in mission.py's order, each as a PARAM_SET would (the vehicle derives
+    its configuration and publishes its linkage row); a refusal raises ValueError naming it.
     """
-    bus = MemoryFormationBus(network.bus(sysid, ()))
-    formation = Formation(sysid, sc.comms, list(sc.ids), bus, 1.0 / sc.control_rate, log)
-    params = ParamStore()
+    formation = Formation(sysid, sc.comms, list(sc.ids), network.bus(sysid, ()),
+                          1.0 / sc.control_rate, log, fleet_known=True)
+    model = dataclasses.replace(NominalModel(), **dict(sc.nominal))
+    vehicle = Vehicle(sysid, ParamStore(), model, formation, log)
     for name, value in vehicle_parameters(sc, sysid):
-        reason = params.set(name, value)
+        reason = vehicle.params.set(name, value)
         if reason is not None:
             raise ValueError(f"vehicle {sysid}: {reason}")
-    model = dataclasses.replace(NominalModel(), **dict(sc.nominal))
-    vehicle = Vehicle(sysid, params, model, formation, log)
+        vehicle.param_changed(name)
     vehicle.on_origin(sc.origin.lat, sc.origin.lon, sc.origin.alt)
-    items = [MissionItem(k, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_CMD_NAV_WAYPOINT, *p)
-             for k, p in enumerate(sc.path)]
+    items = [waypoint(k, p) for k, p in enumerate(sc.path)]
     problem = vehicle.validate_mission(items)
     if problem is not None:
         raise ValueError(f"vehicle {sysid}: mission refused: {problem}")
@@ -189,7 +169,7 @@ class InProcessLoop:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m plant_sim.inprocess",
+    ap = argparse.ArgumentParser(prog="python -m bench.inprocess",
                                  description="Run a scenario's closed loop in one process "
                                  "(no sockets, no telemetry) and print its timing as JSON.")
     ap.add_argument("scenario", help="scenario YAML")

@@ -11,7 +11,7 @@ The speed condition (3.50), u_d in [U_min + a, U_max - a], keeps u_c of (3.51) i
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -127,3 +127,38 @@ def validate_speed(u_d: float, a: float, u_min: float, u_max: float) -> None:
     if u_d > u_max - a:
         raise ValueError(f"u_d = {_fmt(u_d)} m/s is above U_max - a = {_fmt(u_max)} - {_fmt(a)}"
                          f" = {_fmt(u_max - a)} m/s (3.50)")
+
+
+Problem = tuple[str, bool]  # (reason, transient)
+
+
+def check_linkage(own: int, rows: Mapping[int, Mapping[int, float]],
+                  fleet: Sequence[int] | None) -> Problem | None:
+    """Whether the linkage matrix the rows make passes Section 3.5 / Theorem 3.5.
+
+    rows[i] = {k: gamma_ik} as vehicle i holds it (rows[own] this vehicle's). fleet: the ids
+    that must take part (None: the ids that answered and those this vehicle names). Returns
+    (reason, transient) for the first failed condition: a named vehicle outside the fleet, a
+    vehicle that has not answered yet (transient: it may be starting), an asymmetric pair (this
+    vehicle's first), a disconnected graph; else None.
+    """
+    own_row = rows[own]
+    ids = sorted(fleet) if fleet is not None else sorted(set(rows) | set(own_row) | {own})
+    for i in sorted(own_row):
+        if i not in ids:
+            return f"FORM_G_{i}: vehicle {i} is not in the fleet {ids}", False
+    missing = [i for i in ids if i not in rows]
+    if missing:
+        return (f"no linkage row (FORM_G_*) from vehicle(s) {', '.join(map(str, missing))} "
+                "over Zenoh yet", True)
+    for i, w in sorted(own_row.items()):
+        back = rows[i].get(own, 0.0)
+        if back != w:
+            return (f"linkage not symmetric: FORM_G_{i} = {w:g} here but vehicle {i} has "
+                    f"FORM_G_{own} = {back:g}"), False
+    gamma = np.array([[rows[i].get(k, 0.0) for k in ids] for i in ids])
+    try:
+        validate_gamma(gamma, ids)
+    except ValueError as e:
+        return str(e), False
+    return None

@@ -19,8 +19,8 @@ or a scenario names it (``path: FILE``). Delete such a home line (and renumber) 
 meant as the start of the first line; the file's ``CURRENT`` column is ignored.
 
 Global items are converted to local NED exactly as the autopilot converts them
-(:meth:`autopilot.mission_store.MissionItem.to_ned` on the scenario's origin, a tangent
-plane: :mod:`autopilot.geodesy`), so ``path: FILE`` and a MAVProxy upload of FILE give the
+(:meth:`comms.mission_item.MissionItem.to_ned` on the scenario's origin, a tangent
+plane: :mod:`geometry.geodesy`), so ``path: FILE`` and a MAVProxy upload of FILE give the
 same lines.
 """
 
@@ -32,8 +32,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.geodesy import Origin
-from autopilot.mission_store import LOCAL_FRAMES, MissionItem, check_item
+from comms.mission_item import GLOBAL_FRAMES, MissionItem, check_item
+from geometry.geodesy import Origin
 
 M = mavlink
 HEADER = "QGC WPL 110"
@@ -130,7 +130,7 @@ def from_ned(points: Sequence[Sequence[float]], origin: Origin,
     or ``MAV_FRAME_LOCAL_NED``."""
     items = []
     for k, (n, e, d) in enumerate(points):
-        x, y, z = (n, e, d) if frame in LOCAL_FRAMES else origin.to_geodetic(n, e, d)
+        x, y, z = origin.to_geodetic(n, e, d) if frame in GLOBAL_FRAMES else (n, e, d)
         items.append(WplItem(k, int(k == 0), frame, M.MAV_CMD_NAV_WAYPOINT,
                              (0.0, 0.0, 0.0, 0.0), x, y, z))
     return items

@@ -1,77 +1,17 @@
-"""Coordination law (3.51) and the estimate of the neighbours' along-path positions (pure).
+"""The neighbour estimate of vehicle j: xi_i_hat of each neighbour from the samples received.
 
-With xi_j = x_j - D_xj (docs/design-notes.md), x_j - x_i - d_ji = xi_j - xi_i and (3.51) reads
-
-    u_cj = u_d - g(S_j),   S_j = sum_i gamma_ji (xi_j - xi_i_hat),   g(x) = 2a/pi atan(x),
-
-where xi_i_hat is vehicle j's estimate of xi_i built from the samples it received. The surge law
-(3.17) also needs u_c_dot; its continuous part is
-
-    u_cj_dot = u_d_dot - g'(S_j) sum_i gamma_ji (xi_j_dot - xi_i_hat_dot).
-
-(The estimate jumps when a sample arrives; that step in u_c is not differentiated: (3.17) absorbs
-it through -k_u (u - u_c).)
-
-Hot path: called once per control step with a handful of neighbours, so plain float loops.
+The estimator's state (the newest sample of each neighbour, its liveness) lives here; the law
+(3.51) it feeds is the pure :func:`laws.coordination.commanded_speed` (and its rate).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
-HALF_PI = 0.5 * math.pi
-
-
-def g(x: float, a: float) -> float:
-    """g(x) = 2a/pi atan(x) (Section 3.5): odd, increasing, g(0) = 0, g'(0) = 2a/pi, |g| < a.
-
-    Written atan(x) / (pi/2) so that |g| <= a holds exactly in floating point: atan never exceeds
-    the float pi/2, and a correctly rounded quotient y/d with y <= d is <= 1.
-    """
-    return a * (math.atan(x) / HALF_PI)
-
-
-def g_prime(x: float, a: float) -> float:
-    """g'(x) = 2a / (pi (1 + x^2))."""
-    return a / (HALF_PI * (1.0 + x * x))
-
-
-def coordination_sum(xi_own: float, neighbours: Iterable[Sequence[float]]) -> float:
-    """S_j = sum_i gamma_ji (xi_j - xi_i_hat); neighbours yield (gamma_ji, xi_i_hat, ...)."""
-    s = 0.0
-    for term in neighbours:
-        s += term[0] * (xi_own - term[1])
-    return s
-
-
-def _speed_from_sum(u_d: float, a: float, s: float) -> float:
-    # u_d - g(s) lies in [u_d - a, u_d + a], inside [U_min, U_max] under (3.50) and strictly
-    # inside, as (3.49) asks, while atan(s) < pi/2 in floating point (|s| < 1e16: a 1e15 m
-    # formation error). The one way out of the bounds is a NaN, from a NaN own position: refuse it
-    # rather than send it to the surge controller.
-    if not math.isfinite(s):
-        raise ValueError(f"coordination sum is not finite ({s}): check the own along-path position")
-    return u_d - g(s, a)
-
-
-def commanded_speed(u_d: float, a: float, xi_own: float,
-                    neighbours: Iterable[Sequence[float]]) -> float:
-    """u_cj of (3.51); neighbours yield (gamma_ji, xi_i_hat, ...). No neighbour: u_d."""
-    return _speed_from_sum(u_d, a, coordination_sum(xi_own, neighbours))
-
-
-def commanded_speed_rate(a: float, xi_own: float, xi_own_dot: float,
-                         neighbours: Iterable[Sequence[float]], u_d_dot: float = 0.0) -> float:
-    """Continuous part of u_cj_dot; neighbours yield (gamma_ji, xi_i_hat, xi_i_hat_dot)."""
-    terms = list(neighbours)
-    s = coordination_sum(xi_own, terms)
-    r = 0.0
-    for gamma, _xi_hat, xi_hat_dot in terms:
-        r += gamma * (xi_own_dot - xi_hat_dot)
-    return u_d_dot - g_prime(s, a) * r
+from laws.coordination import commanded_speed, commanded_speed_rate
 
 
 class ReceivedSample(Protocol):
@@ -221,15 +161,9 @@ class NeighbourEstimator:
     def command(self, t: float, u_d: float, a: float, xi_own: float, xi_own_dot: float,
                 u_d_dot: float = 0.0) -> tuple[float, float]:
         """(u_c, continuous u_c_dot) of (3.51) at time t from the live neighbours."""
-        v = self._speed(u_d)
-        s = 0.0
-        gamma_sum = 0.0
-        for n in self._live:
-            s += n.gamma * (xi_own - n.xi_s - v * (t - n.t_s))
-            gamma_sum += n.gamma
-        u_c = _speed_from_sum(u_d, a, s)
-        # Every xi_i_hat_dot equals v, so sum gamma (xi_j_dot - xi_i_hat_dot) factors.
-        return u_c, u_d_dot - g_prime(s, a) * gamma_sum * (xi_own_dot - v)
+        terms = self.terms(t, u_d)
+        return (commanded_speed(u_d, a, xi_own, terms),
+                commanded_speed_rate(a, xi_own, xi_own_dot, terms, u_d_dot))
 
     def stats(self) -> dict[str, object]:
         return {"live": list(self.live), "rejected_stale": dict(self.rejected_stale),

@@ -1,7 +1,7 @@
 """Cross-track control laws of one AUV (paper Section 3.4): surge (3.17), pitch (3.19)/(3.22),
 yaw (3.37)/(3.40), with LOS guidance (3.16).
 
-All angles and errors are relative to the active path frame (autopilot.path); ``theta_ned`` is the
+All angles and errors are relative to the active path frame (geometry.path); ``theta_ned`` is the
 pitch relative to NED, used only for the restoring terms inside f of (3.4). The laws output the
 control accelerations tau_bar = (tau_bar_u, tau_bar_q, tau_bar_r); autopilot.allocation maps them
 to actuator commands.
@@ -19,26 +19,25 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from autopilot.guidance import los_angles
-from autopilot.navigation import NavState, wrap_pi
-from autopilot.nominal_model import NominalModel, Vec5
-from autopilot.path import PathState
+from geometry.rotations import wrap_pi
+from laws.guidance import los_pitch, los_yaw
+from laws.nominal_model import NominalModel, Vec5
 
 
 @dataclass(frozen=True, slots=True)
 class CrossTrackGains:
     """Gains of (3.17), (3.19), (3.22), (3.37), (3.40) and the LOS lookahead Delta of (3.16).
 
-    Defaults: the paper's Section 3.6 gains; Delta = 20 m is not given in the paper (scenario
-    default ``lookahead``).
+    No defaults here: the autopilot builds them from its parameters
+    (autopilot.params.cross_track_gains), whose defaults are scenario.defaults'.
     """
 
-    k_u: float = 10.0
-    k_theta: float = 3.0
-    k_q: float = 50.0
-    k_psi: float = 3.5
-    k_r: float = 50.0
-    delta: float = 20.0
+    k_u: float
+    k_theta: float
+    k_q: float
+    k_psi: float
+    k_r: float
+    delta: float
 
     def __post_init__(self) -> None:
         for name in ("k_u", "k_theta", "k_q", "k_psi", "k_r", "delta"):
@@ -69,25 +68,6 @@ class PathRelative:
     v_dot: float
     w_dot: float
     theta_ned: float
-
-
-def path_relative(nav: NavState, ps: PathState) -> PathRelative:
-    """PathRelative from the navigation solution and the tracker's output for the same sample."""
-    return PathRelative(
-        e_y=ps.e_y,
-        e_z=ps.e_z,
-        theta=ps.theta,
-        psi=ps.psi,
-        u=nav.u,
-        v=nav.v,
-        w=nav.w,
-        q=nav.q,
-        r=nav.r,
-        u_dot=nav.u_dot,
-        v_dot=nav.v_dot,
-        w_dot=nav.w_dot,
-        theta_ned=nav.theta,
-    )
 
 
 class PitchReference(NamedTuple):
@@ -170,7 +150,7 @@ def pitch_reference(
     e_z_dot = -u * st + w * ct
     den = e_z * e_z + delta * delta
     a = delta / den
-    theta_los, _ = los_angles(0.0, e_z, delta)
+    theta_los = los_pitch(e_z, delta)
     theta_los_dot = a * e_z_dot
     theta_tilde = theta - theta_los
     q_d = theta_los_dot - k_theta * theta_tilde
@@ -221,7 +201,7 @@ def yaw_reference(
     e_y_dot = u * sp * ct + v * cp + w * st * sp
     den = e_y * e_y + delta * delta
     b = delta / den
-    _, psi_los = los_angles(e_y, 0.0, delta)
+    psi_los = los_yaw(e_y, delta)
     psi_los_dot = -b * e_y_dot
     psi_tilde = wrap_pi(psi - psi_los)
     big_e = b * e_y_dot + k_psi * psi_tilde

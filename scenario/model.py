@@ -1,0 +1,114 @@
+"""The resolved scenario: plain frozen dataclasses, every default filled in.
+
+:func:`scenario.loader.load_scenario` builds one from a YAML file; the defaults are
+:mod:`scenario.defaults`. The geodetic origin is :class:`geometry.geodesy.Origin`, the same
+class the autopilot converts global waypoints with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from comms.config import LinkConfig
+from geometry.geodesy import Origin
+from laws.linkage import gamma_matrix
+from scenario.defaults import SENSOR_SEED, START_U, default
+
+__all__ = ["Controller", "FormationSpec", "Link", "Origin", "Point", "Scenario", "Sensors",
+           "Start", "VehicleSpec"]
+
+Point = tuple[float, float, float]
+Link = tuple[int, int, float]
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """The formation of (3.51): bound ``a`` of g and the linkage weights gamma_ij = gamma_ji."""
+
+    a: float
+    links: tuple[Link, ...]
+
+    def gamma(self, ids: Sequence[int]) -> np.ndarray:
+        """The symmetric weight matrix [gamma_ij] in the order of ``ids``."""
+        return gamma_matrix(list(ids), list(self.links))
+
+    def weight(self, j: int, i: int) -> float:
+        """gamma_ji (0 when the pair is not linked)."""
+        for a, b, w in self.links:
+            if {a, b} == {i, j}:
+                return w
+        return 0.0
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Cross-track controller gains, LOS lookahead Delta (3.16) and speed envelope (3.49)."""
+
+    k_u: float = default("controller.k_u")
+    k_theta: float = default("controller.k_theta")
+    k_q: float = default("controller.k_q")
+    k_psi: float = default("controller.k_psi")
+    k_r: float = default("controller.k_r")
+    lookahead: float = default("controller.lookahead")
+    u_min: float = default("controller.u_min")
+    u_max: float = default("controller.u_max")
+
+
+@dataclass(frozen=True)
+class Start:
+    """Initial along-path position x(0), cross-track errors (e_y(0), e_z(0)) and surge u(0)."""
+
+    along: float = 0.0
+    cross_track: tuple[float, float] = (0.0, 0.0)
+    u: float = START_U
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle: system id, formation offset (D_x, D_y, D_z) in the path frame, start."""
+
+    id: int
+    offset: Point = (0.0, 0.0, 0.0)
+    start: Start = Start()
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Sensor noise of the plant (off by default) and the seed of its random stream."""
+
+    noise: bool = False
+    seed: int = SENSOR_SEED
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A resolved scenario: every key of the file, every default filled in."""
+
+    name: str
+    duration: float
+    vehicle: str
+    control_rate: float
+    origin: Origin
+    path: tuple[Point, ...]
+    speed: float
+    formation: FormationSpec
+    controller: Controller
+    vehicles: tuple[VehicleSpec, ...]
+    comms: LinkConfig
+    ocean_current: Point
+    sensors: Sensors
+    nominal: tuple[tuple[str, float], ...] = ()
+    """Overrides of the autopilots' nominal design model (a configured model mismatch)."""
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(v.id for v in self.vehicles)
+
+    def vehicle_spec(self, sysid: int) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == sysid:
+                return v
+        raise KeyError(sysid)
