@@ -1,0 +1,19 @@
+"""One vehicle's autopilot process (``python -m autopilot --sysid J``): the wiring around the
+laws, and the state only a vehicle has.
+
+- :mod:`autopilot.vehicle`: modes, arming checks, the control step (sensors -> navigation ->
+  path tracker -> laws -> allocation -> actuator command);
+- :mod:`autopilot.navigation`: the navigation solution from the plant's sensor messages;
+- :mod:`autopilot.path`: the path tracker (active segment, formation offset);
+- :mod:`autopilot.neighbours`: the estimate of the neighbours' along-path positions;
+- :mod:`autopilot.formation`: the formation link (Zenoh bus, simulated channel, linkage check);
+- :mod:`autopilot.allocation`: control accelerations -> normalized actuator commands;
+- :mod:`autopilot.params`, :mod:`autopilot.mission_store`, :mod:`autopilot.gcs_link`,
+  :mod:`autopilot.telemetry`: the MAVLink parameter and mission protocols, the ground-station
+  link and the telemetry it carries; :mod:`autopilot.failsafe`: link-loss supervision.
+
+The autopilot sees only what a real vehicle has (its sensors, its nominal model, its
+parameters, its mission, its neighbours' samples), never the simulator's state. May import:
+:mod:`geometry`, :mod:`laws`, :mod:`comms`, :mod:`scenario` (its defaults and the fleet's
+link configuration); nothing of plant_sim, gcs_tools or bench.
+"""

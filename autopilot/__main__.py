@@ -221,7 +221,7 @@ def _lower_priority(nice: int, log: logging.Logger) -> None:
     """Let the plant go first. The SITL's processes share a machine: a woken autopilot at the
     plant's priority preempts the plant while it sends the states, so with 30 vehicles in real
     time the plant started cycles up to 17 ms late (p99) and 2-8 % of the answers missed their
-    period; with the autopilots at nice 5: 1.5 ms and under 1 % (issue 5, bench realtime).
+    period; with the autopilots at nice 5: 1.5 ms and under 1 % (make bench, realtime case).
     In lockstep it is neutral to slightly faster (the plant is on every cycle's critical path)."""
     if nice <= 0 or not hasattr(os, "nice"):
         return

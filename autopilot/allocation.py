@@ -80,16 +80,6 @@ def allocate(
     return ActuatorCommand(pitch, yaw, thrust, (sat_p, sat_y, sat_t), delta_s, delta_r, thrust_n)
 
 
-def command_to_physical(
-    pitch: float, yaw: float, thrust: float, model: NominalModel
-) -> tuple[float, float, float]:
-    """Inverse of the normalization (after clipping): (T [N], delta_s [rad], delta_r [rad])."""
-    p, _ = _clip(pitch)
-    y, _ = _clip(yaw)
-    t, _ = _clip(thrust)
-    return t * model.T_MAX, -p * model.DELTA_MAX, -y * model.DELTA_MAX
-
-
 def _clip(x: float) -> tuple[float, bool]:
     if x > 1.0:
         return 1.0, True

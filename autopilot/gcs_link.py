@@ -30,9 +30,8 @@ the next ticks' added, and the datagram leaves when it is full or its oldest fra
 ``TELEMETRY_HOLD`` old: at 40x real time three ticks share a datagram. Slower (real time), each
 tick leaves at once. Any other message sent first flushes what is held, so the frames keep
 their sequence order on the wire (a ground station counts a sequence gap as lost packets).
-Measured (issue 5, paper mission, 150 s, three runs each): with the autopilots not sending their
-telemetry at all the SITL ran at 45.6-49.1x instead of 38.0-40.1x: each datagram wakes the
-ground station, and the loopback send runs its receive path on the sender's CPU.
+Why batch: each datagram wakes the ground station, and the loopback send runs its receive path
+on the sender's CPU (measured: bench/README.md).
 
 Signing (``key``): every outgoing message is signed; incoming messages other than HEARTBEAT
 must carry a valid signature with a fresh timestamp (comms.mavudp), otherwise they are
@@ -146,7 +145,7 @@ class GcsLink:
         """Frame ``msg`` (signed when the link signs) with the next sequence number; pymavlink's
         pack() alone leaves it at 0, which breaks a GCS's packet-loss count. Unsigned frames
         take comms.mavframe (the same bytes, a quarter of the cost: telemetry is the
-        autopilot's biggest sender, issue 5); the telemetry streams come already serialized
+        autopilot's biggest sender); the telemetry streams come already serialized
         (mavframe.Packed), and become pymavlink messages only to be signed."""
         mav = self.mav
         if isinstance(msg, mavframe.Packed):

@@ -115,27 +115,6 @@ def nav_from_sensors(
     )
 
 
-def specific_force(
-    vel_body: Sequence[float],
-    rates: Sequence[float],
-    vel_body_dot: Sequence[float],
-    rot: Sequence[Sequence[float]],
-    g: float = G,
-) -> Vec3:
-    """Accelerometer model f = dv/dt + omega x v - R^T [0, 0, g] (the inverse of the recovery).
-
-    For tests and tools; the plant has its own implementation.
-    """
-    u, v, w = vel_body
-    p, q, r = rates
-    ud, vd, wd = vel_body_dot
-    return (
-        ud + (q * w - r * v) - g * rot[2][0],
-        vd + (r * u - p * w) - g * rot[2][1],
-        wd + (p * v - q * u) - g * rot[2][2],
-    )
-
-
 def _finite(name: str, values: Sequence[float], n: int) -> tuple[float, ...]:
     if len(values) != n:
         raise ValueError(f"{name} must have {n} components, got {len(values)}")

@@ -66,8 +66,8 @@ class NeighbourEstimator:
     becomes sum_i gamma_ji (x_bar_j(t) - x_bar_i(t - tau)). The delay then enters only the
     neighbours' terms, and consensus with delays on the neighbours' terms only is known to be
     stable whatever the delay (Muenz, Papachristodoulou & Allgoewer, "Delay robustness in consensus
-    problems", Automatica 46(8), 2010); tests/test_coordination.py checks the nonlinear law with
-    loss and sample-and-hold. (u_d is taken constant over the age of a sample.)
+    problems", Automatica 46(8), 2010); tests/laws/test_coordination.py checks the nonlinear law
+    with loss and sample-and-hold. (u_d is taken constant over the age of a sample.)
 
     Neighbours are the ids with gamma_ji > 0. A neighbour is in the sum from its first accepted
     sample until ``timeout`` s (simulated) pass without one, when it is dropped and a "timeout"

@@ -10,7 +10,7 @@ them): MANUAL (19) = idle, propeller stopped and fins centred; AUTO (3) = follow
 mission. ``MAV_CMD_MISSION_START`` (or ``DO_SET_MODE`` AUTO) switches an armed vehicle to
 AUTO; disarming stops the propeller.
 
-Bad input (issue 6): a command whose parameters are not finite or out of their domain is
+Bad input: a command whose parameters are not finite or out of their domain is
 refused (``MAV_RESULT_DENIED``) without acting; a sensor sample that is not finite, outside a
 physical envelope (``SENSOR_LIMITS``) or, while running, not continuous in time is not steered on
 (the step outputs zeros) and is counted and reported; a non-finite control output is replaced by
@@ -115,11 +115,6 @@ class Vehicle:
         else:
             self.log.info("%s", text)
 
-    def preflight_problem(self) -> str | None:
-        """Why the vehicle may not arm, or None."""
-        problem = self.arm_problem()
-        return problem[0] if problem is not None else None
-
     def arm_problem(self) -> tuple[str, bool] | None:
         """(why the vehicle may not arm, whether that may pass by itself), or None.
 
@@ -136,11 +131,10 @@ class Vehicle:
             return f"speed envelope (3.50): {e}", False
         if p[f"FORM_G_{self.sysid}"] != 0.0:
             return f"FORM_G_{self.sysid}: a vehicle cannot link to itself (gamma_jj = 0)", False
-        cw = self.model.c_w_u_max()
-        cv = self.model.c_v_u_max()
-        if p["LOS_DELTA"] <= max(cw, cv):
+        if not self.model.satisfies_los_condition(p["LOS_DELTA"]):
+            need = max(self.model.c_w_u_max(), self.model.c_v_u_max())
             return (f"LOS_DELTA {p['LOS_DELTA']:g} m breaks U_max < Delta/C (needs > "
-                    f"{max(cw, cv):.2f} m)", False)
+                    f"{need:.2f} m)", False)
         linkage = self.formation.linkage_problem()
         if linkage is not None:
             return linkage

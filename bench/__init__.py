@@ -1,1 +1,8 @@
-"""Benchmark of the SITL: ``python -m bench`` (``make bench``)."""
+"""Harnesses: the benchmark (``python -m bench``, ``make bench``), its profile
+(``python -m bench.phases``), the in-process closed loop (``python -m bench.inprocess``: the
+plant and the autopilots' vehicles in one process, the floor of the SITL's overhead) and the
+stand-in autopilot that answers the plant at once (``bench.echo_autopilot``).
+
+The one place that may wire both sides together: it may import every package of the project
+(plant_sim, autopilot, gcs_tools, scenario, comms, laws, geometry); nothing imports bench.
+"""

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from scenario.defaults import MAX_VEHICLES
+
 COLUMNS = 5  # vehicles side by side in one row of the formation
 SPACING = 10.0  # m between neighbours, along-track and cross-track
 
 
 def formation(n: int, duration: float, name: str | None = None) -> dict[str, Any]:
-    """A scenario dict of ``n`` vehicles (1 <= n <= 32) on one straight line at 50 m depth.
+    """A scenario dict of ``n`` vehicles (1..MAX_VEHICLES) on one straight line at 50 m depth.
 
     Rows of up to COLUMNS vehicles SPACING apart (D_y), rows SPACING apart along the track
     (D_x), all at the path's depth (D_z = 0). Each vehicle starts a few metres off its place
@@ -18,8 +20,8 @@ def formation(n: int, duration: float, name: str | None = None) -> dict[str, Any
     connected, and each vehicle has two neighbours whatever n is, so the per-vehicle
     coordination load stays the same as n grows.
     """
-    if not 1 <= n <= 32:
-        raise ValueError("n must be in 1..32")
+    if not 1 <= n <= MAX_VEHICLES:
+        raise ValueError(f"n must be in 1..{MAX_VEHICLES}")
     rows = (n + COLUMNS - 1) // COLUMNS
     vehicles = []
     for k in range(n):

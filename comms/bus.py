@@ -15,7 +15,7 @@ rather than a publication: the answer is always the current row, also for a vehi
 late or restarts, without a cache that could be stale.
 
 Trust: Zenoh here has no authentication (loopback by default); a sample is attributed to the
-sysid in its key. The receivers drop what is implausible (comms.channel, autopilot.coordination);
+sysid in its key. The receivers drop what is implausible (comms.channel, autopilot.neighbours);
 authenticating peers needs Zenoh's TLS/mTLS transport and access control, a deployment matter.
 
 Session (zenoh 1.10): peer mode by default, listening on explicit endpoints (default: an
@@ -31,7 +31,7 @@ Threading: the samples wait in each neighbour subscriber's Zenoh ring channel (`
 newest kept) until the control loop polls them with :meth:`drain`, once a step: no Python runs
 on Zenoh's receive threads for a sample. A Python callback there had to take the GIL from the
 control loop for every sample (~30 us of CPU each on the bench machine; paper mission, runs
-alternated: 46.1-47.1x with callbacks, 46.6-49.6x polled, issue 5). The liveliness callbacks
+alternated: 46.1-47.1x with callbacks, 46.6-49.6x polled). The liveliness callbacks
 (rare) append to a deque and never call Zenoh or block, since a blocking callback stalls
 delivery. The linkage-row queryable's callback only replies with the bytes the control loop last
 stored (one reference, replaced whole), which is what a Zenoh queryable callback is for.

@@ -18,7 +18,7 @@ or lockstep running far faster than real time) it arrives after its due time and
 when handed over more than ``late_tolerance`` after it (pass the control period, the unavoidable
 quantization of the hand-over time).
 
-Faults and intruders (issue 6), each dropped and counted per sending link, before the link model
+Faults and intruders, each dropped and counted per sending link, before the link model
 draws anything:
 
 - ``blackout``: the packet was sent inside one of the scenario's ``comms.blackout`` windows
@@ -33,7 +33,7 @@ draws anything:
   replays.
 
 Replays and duplicates (seq not newer) are the estimator's to drop and count
-(:class:`autopilot.coordination.NeighbourEstimator`), as are senders outside the linkage.
+(:class:`autopilot.neighbours.NeighbourEstimator`), as are senders outside the linkage.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ Hot path. pymavlink's generic encoder and parser cost about 10 us and 20-30 us a
 times a simulated second per vehicle, so they have a struct-based MAVLink 2 codec here
 (:class:`Framer`, :func:`unframe`; the framing itself is comms.mavframe's, which the other
 links use too), tested byte for byte against pymavlink
-(tests/test_hil_codec.py). The wire format stays standard MAVLink 2 (the ``common``
+(tests/protocol/test_hil_codec.py). The wire format stays standard MAVLink 2 (the ``common``
 dialect's message ids, field order, CRC_EXTRA and trailing-zero truncation: MAVLink 2
 serialization, https://mavlink.io/en/guide/serialization.html); the layouts and CRC_EXTRA
 are read from pymavlink's message classes, not retyped. Anything else (other messages,
@@ -30,28 +30,17 @@ signed frames, garbage, partial frames) takes pymavlink's robust parser
 valid, unsigned frames of the hot messages, and returns None otherwise.
 
 Waiting (:func:`wait_readable`). In lockstep each process sleeps and is woken several times a
-control period. On this project's 2-vCPU virtual machine a blocking wait costs about 30 us of
-CPU per wake-up, and the code that runs after a vCPU has idled runs 2-3 times slower (measured:
-the plant's per-step work 22 us after a busy wait, 56-82 us after sleeping 50 us-1 ms in
-select). A waiter may therefore first poll for up to ``spin`` s, yielding the CPU between polls
+control period; a blocking wait costs CPU per wake-up, and code run after a CPU has idled runs
+slower. A waiter may therefore first poll for up to ``spin`` s, yielding the CPU between polls
 (``sched_yield``: a runnable process on the same CPU goes first), then block; callers spin only
-while answers are expected within that budget (lockstep), never in real-time mode.
-
-Defaults (issue 5, measured on the project's 2-vCPU machine): the plant spins up to
-``PLANT_SPIN`` = 1 ms while it waits for the answers, the autopilots up to ``AUTOPILOT_SPIN`` =
-0.5 ms for the next sample, each only while the last wait ended within its budget (so not in
-real time, nor with more autopilots than the CPUs can answer in time). Unpinned (``mission.py
---no-pin``), paper mission, session-2 code, medians of 3: no spinning 22.4x real time; plant
-only 23.7x; every process 0.5 ms 25.1x. Pinned (gcs_tools.placement, the default), two runs
-each: plant only 36.7-37.4x, plant and autopilots (0.5 ms) 40.3-40.5x; 5, 6 and 10 vehicles
-(60 s) 21.3 / 16.4-16.8 / 9.3-9.4x without the autopilots spinning and 21.4-21.5 / 16.3-16.8 /
-9.6-9.7x with them (their samples come more than 0.5 ms apart there, so they hardly spin); a
-1 ms autopilot budget cost 10 vehicles 10 % (8.4-8.9x against 9.7-10.0x), as it made them
-spin while the others needed the CPU.
+while answers are expected within that budget (lockstep), never in real-time mode. The plant
+spins up to ``PLANT_SPIN`` while it waits for the answers, the autopilots up to
+``AUTOPILOT_SPIN`` for the next sample, each only while the last wait ended within its budget.
 ``mission.py`` sets each autopilot's budget from its CPU layout (``autopilot --spin-us``,
-gcs_tools/placement.py: 0 beside the plant, 1 ms on the other CPUs in a small fleet, measured
-there). ``SITL_SPIN_US`` in the environment sets one budget (microseconds) for every process
-instead; 0 turns spinning off (gcs_tools.sweep does so when it runs several missions at once).
+gcs_tools/placement.py). ``SITL_SPIN_US`` in the environment sets one budget (microseconds)
+for every process instead; 0 turns spinning off (gcs_tools.sweep does so when it runs several
+missions at once). The measurements behind these defaults: bench/README.md, "Why the code is
+shaped this way".
 """
 
 from __future__ import annotations
@@ -217,7 +206,7 @@ def decode_sensors(data: bytes) -> SensorSample | None:
     (odo_start, odo_end, odo_id), (imu_start, imu_end, imu_id) = spans
     if odo_id != ODOMETRY_ID or imu_id != HIGHRES_IMU_ID:
         return None
-    # Only the heads are read: unpacked in place (no payload copies, issue 5).
+    # Only the heads are read: unpacked in place (no payload copies).
     t, x, y, z, qw, qx, qy, qz, u, v, w, p, q, r = mavframe.unpack_head(
         _ODO_HEAD, data, odo_start, odo_end)
     t_imu, fx, fy, fz = mavframe.unpack_head(_IMU_HEAD, data, imu_start, imu_end)[:4]

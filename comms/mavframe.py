@@ -1,12 +1,12 @@
 """MAVLink 2 frames without pymavlink's generic packer: header, payload, CRC.
 
 pymavlink's ``MAVLink_message.pack`` builds a header object, a bytearray and a CRC object per
-message (about 3 us a message warm here, 3-4 times that in the running SITL, issue 5). The
+message (about 3 us a message warm here, 3-4 times that in the running SITL). The
 SITL sends tens of thousands of telemetry messages a second at speed, so the links that do not
 sign (the default) frame them here: the same bytes (MAVLink 2 serialization: trailing zeros of
 the payload cut down to one byte, CRC-16/MCRF4XX over header and payload then CRC_EXTRA,
 https://mavlink.io/en/guide/serialization.html), checked byte for byte against pymavlink in
-tests/test_hil_codec.py. Signed frames always take pymavlink's path (comms.mavudp).
+tests/protocol/test_hil_codec.py. Signed frames always take pymavlink's path (comms.mavudp).
 """
 
 from __future__ import annotations
@@ -54,10 +54,10 @@ class Encoder:
     """Serialize one message type from its fields in the argument order of pymavlink's
     ``<name>_encode`` (declaration order), without making a pymavlink message.
 
-    Telemetry is the autopilot's busiest sender (issue 5): making the object and having
+    Telemetry is the autopilot's busiest sender: making the object and having
     pymavlink pack it cost about twice what one ``struct`` call on the reordered fields costs.
     The layout, field order and CRC_EXTRA come from pymavlink's class, not retyped; checked
-    byte for byte against pymavlink in tests/test_hil_codec.py. Types without array fields
+    byte for byte against pymavlink in tests/protocol/test_hil_codec.py. Types without array fields
     only (char arrays are single ``bytes`` fields, as in pymavlink).
     """
 
@@ -220,8 +220,8 @@ def decode_datagram(data: bytes) -> list[mavlink2.MAVLink_message] | None:
     but whole, CRC-valid, unsigned MAVLink 2 frames of messages of the dialect: then the
     caller uses pymavlink's parser, which also reports what is wrong (comms.mavudp).
 
-    About a quarter of the cost of pymavlink's parser (issue 5: the GCS decodes every
-    telemetry message of every vehicle). Checked against pymavlink in tests/test_hil_codec.py.
+    About a quarter of the cost of pymavlink's parser (the GCS decodes every telemetry message
+    of every vehicle). Checked against pymavlink in tests/protocol/test_hil_codec.py.
     """
     spans = frame_spans(data)
     if spans is None:

@@ -157,15 +157,6 @@ def _read(tlog: str) -> tuple[dict[int, _Raw], list[tuple[float, int, int, str]]
     return raw, texts, (first, last)
 
 
-def read_positions(tlog: str) -> dict[int, list[tuple[float, float, float, float, float, float,
-                                                       float]]]:
-    """sysid -> [(t, x, y, z, vx, vy, vz)] from LOCAL_POSITION_NED, one per instant, by t."""
-    raw, _, _ = _read(tlog)
-    return {
-        j: [(ms * 1e-3, *r.pos[ms][1:]) for ms in sorted(r.pos)] for j, r in raw.items()
-    }
-
-
 def _aligned(ms: np.ndarray, values: Mapping[int, float]) -> np.ndarray:
     return np.array([values.get(int(k), math.nan) for k in ms], dtype=float)
 

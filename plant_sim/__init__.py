@@ -1,0 +1,13 @@
+"""The plant simulator process (``python -m plant_sim --scenario FILE``): every vehicle's
+dynamics, integrated at once, in lockstep with the autopilots over MAVLink.
+
+- :mod:`plant_sim.world`: the pure side (initial states, actuator mapping, sensors, the ocean);
+- :mod:`plant_sim.dynamics`: the 6-DOF equations of motion and actuator lags (numba-compiled);
+- :mod:`plant_sim.remus100`: the vehicle's parameters (Prestero 2001);
+- :mod:`plant_sim.sensors`: sensor noise and quaternions;
+- :mod:`plant_sim.server`: the lockstep and real-time loops over UDP.
+
+Like ArduPilot's SITL models, the plant knows no vehicle code. May import: :mod:`geometry`,
+:mod:`laws` (only through the scenario loader's checks), :mod:`comms` and :mod:`scenario`;
+nothing of autopilot, gcs_tools or bench.
+"""

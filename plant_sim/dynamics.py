@@ -317,7 +317,7 @@ def navigation_rows(states: np.ndarray, cmd: np.ndarray, params: np.ndarray,
     specific force of :func:`specific_force`.
 
     One compiled call for the whole fleet: the plant sends these every control period, and
-    building them in Python from (N, 3) slices cost more than the integration (issue 5).
+    building them in Python from (N, 3) slices cost more than the integration.
     """
     f = specific_force(states, cmd, params, current_ned)
     n = states.shape[0]

@@ -1,6 +1,6 @@
 """Sensor side of the plant: attitude quaternion and an optional white-noise model.
 
-The plant reports an ideal navigation solution (INTERFACES.md); SensorNoise lets a scenario add
+The plant reports an ideal navigation solution (docs/INTERFACES.md); SensorNoise lets a scenario add
 zero-mean white Gaussian noise to it, reproducibly from a seed. It is off by default.
 """
 

@@ -140,7 +140,7 @@ class PlantServer:
                 self._take(p, data, addr)
                 if waiting and p.index not in missing:
                     # Its answer is in: the next select() reports anything else waiting, and
-                    # the cycle does not pay a failing recvfrom per vehicle (issue 5).
+                    # the cycle does not pay a failing recvfrom per vehicle.
                     break
 
     def _take(self, p: Port, data: bytes, addr: tuple[str, int]) -> None:

@@ -64,12 +64,23 @@ class World:
         self.noise = SensorNoise(enabled=sc.sensors.noise, seed=sc.sensors.seed)
 
     def set_command(self, index: int, pitch: float, yaw: float, thrust: float) -> bool:
-        """Store vehicle ``index``'s normalized command; True if it held NaN/inf (zeroed).
+        """Store vehicle ``index``'s normalized command (HIL_ACTUATOR_CONTROLS) as the physical
+        commands the dynamics integrate; True if it held NaN/inf (replaced by 0).
 
-        The mapping of plant_sim.actuators.normalized_to_physical (design notes: clip to
-        [-1, 1], NaN/inf -> 0, T = thrust T_max, delta_s = -pitch delta_max, delta_r = -yaw
-        delta_max) in plain floats: its numpy version costs ~15 us a call on 3-element rows,
-        more than the vehicle's integration (tests/test_hil_codec.py checks they agree).
+        Mapping (docs/design-notes.md, PX4 actuator group-0 order; each clipped to [-1, 1]):
+
+        =====  ==================  ===================  ==================================
+        index  channel             +1 means             physical command
+        =====  ==================  ===================  ==================================
+        1      pitch: stern planes max nose-UP          delta_s = -pitch * delta_max
+        2      yaw: rudder         max nose-RIGHT       delta_r = -yaw * delta_max
+        3      thrust: propeller   max forward thrust   T = thrust * T_max (< 0: reverse)
+        =====  ==================  ===================  ==================================
+
+        The minus signs come from Prestero's fin signs (plant_sim.remus100): M_uuds < 0, so a
+        negative delta_s gives a nose-up moment; N_uudr < 0, so a negative delta_r gives a
+        nose-right (positive r) moment. These are the *commanded* values; the first-order
+        actuator lags live in plant_sim.dynamics. Plain floats: per vehicle and step.
         """
         bad = False
         out = []

@@ -5,7 +5,7 @@ parameter (at most 16 characters, so often abbreviated) and the paper's symbol (
 call their argument). :data:`TUNABLES` is that table; the scenario's defaults
 (scenario.model), the autopilot's parameter table (autopilot.params.PARAM_DEFS) and its
 cross-track gains (laws.cross_track.CrossTrackGains, built from the parameters) all read their
-defaults from it, so they cannot drift apart. docs/INTERFACES.md lists the same mapping.
+defaults from it, so they cannot drift apart. docs/parameters.md is the same table for readers.
 
 Values are the paper's (Section 3.6) where it gives one; the others are marked.
 """

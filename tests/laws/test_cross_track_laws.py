@@ -12,19 +12,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 from scipy.integrate import cumulative_simpson
 
-from autopilot.allocation import U_FLOOR, allocate, command_to_physical
-from autopilot.navigation import nav_from_sensors, specific_force
+from autopilot.allocation import U_FLOOR, allocate
+from autopilot.navigation import G, nav_from_sensors
 from autopilot.params import ParamStore, cross_track_gains
 from autopilot.path import PathTracker, path_relative
 from geometry.path import Path
-from geometry.rotations import euler_to_rotation, quat_to_rotation, rotation_to_euler
+from geometry.rotations import Vec3, euler_to_rotation, quat_to_rotation, rotation_to_euler
 from laws.cross_track import (
     CrossTrackGains,
     CrossTrackOutput,
@@ -44,6 +44,25 @@ D_Y, D_Z = 3.0, -2.0  # the vehicle's own line: offset from the reference line (
 
 UcFn = Callable[[float], tuple[float, float]]
 State = np.ndarray  # [n, e, d, theta, psi, u, v, w, q, r], theta/psi w.r.t. NED = path frame
+
+
+def specific_force(
+    vel_body: Sequence[float],
+    rates: Sequence[float],
+    vel_body_dot: Sequence[float],
+    rot: Sequence[Sequence[float]],
+    g: float = G,
+) -> Vec3:
+    """Accelerometer model f = dv/dt + omega x v - R^T [0, 0, g]: the inverse of the recovery in
+    nav_from_sensors (the plant has its own, vectorized: plant_sim.dynamics.specific_force)."""
+    u, v, w = vel_body
+    p, q, r = rates
+    ud, vd, wd = vel_body_dot
+    return (
+        ud + (q * w - r * v) - g * rot[2][0],
+        vd + (r * u - p * w) - g * rot[2][1],
+        wd + (p * v - q * u) - g * rot[2][2],
+    )
 
 
 def constant_uc(value: float) -> UcFn:
@@ -356,7 +375,9 @@ def test_allocation_reproduces_tau_bar_rows_u_q_r(u: float) -> None:
     tau_bar = np.array([0.05, -0.1, 0.1]) * u * u
     cmd = allocate(*tau_bar, u, 0.1, -0.1, 0.02, 0.01, MODEL)
     assert cmd.saturated == (False, False, False)
-    thrust, delta_s, delta_r = command_to_physical(cmd.pitch, cmd.yaw, cmd.thrust, MODEL)
+    thrust, delta_s, delta_r = cmd.thrust_n, cmd.delta_s, cmd.delta_r  # unsaturated: as sent
+    assert (cmd.pitch, cmd.yaw, cmd.thrust) == pytest.approx(
+        (-delta_s / MODEL.DELTA_MAX, -delta_r / MODEL.DELTA_MAX, thrust / MODEL.T_MAX))
     achieved = _minv_b(u) @ np.array([thrust, delta_s, delta_r])
     assert achieved[[0, 3, 4]] == pytest.approx(tau_bar, rel=1e-12, abs=1e-12)
     # The fins also push sideways/vertically (the paper's tau_bar_v = tau_bar_w = 0 is not exact).

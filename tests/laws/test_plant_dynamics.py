@@ -18,7 +18,6 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from plant_sim import dynamics as dyn
-from plant_sim.actuators import normalized_to_physical
 from plant_sim.remus100 import (
     DELTA_MAX,
     N_PARAMS,
@@ -29,6 +28,8 @@ from plant_sim.remus100 import (
     remus100,
 )
 from plant_sim.sensors import SensorNoise, euler_to_quaternion
+from plant_sim.world import World
+from scenario.loader import parse_scenario
 
 HOLD = 0.04  # s, command period of the test "autopilots"; a multiple of every dt tested
 NO_CURRENT = np.zeros(3)
@@ -207,9 +208,9 @@ def test_positive_pitch_and_yaw_commands_give_positive_rates(channel: int, index
     controls = np.zeros((1, 4))
     controls[0, channel] = 0.5
     controls[0, 3] = trim / T_MAX
-    cmd, n_bad = normalized_to_physical(controls, PARAMS)
-    assert n_bad == 0
-    traj = _fly(_state(u=1.5, thrust=trim), lambda j, s: cmd[0], 0.6)
+    cmd, bad = _physical(*controls[0, 1:])
+    assert not bad
+    traj = _fly(_state(u=1.5, thrust=trim), lambda j, s: cmd, 0.6)
     assert traj[-1, index] > 0.05
     angle = dyn.ITHETA if index == dyn.IQ else dyn.IPSI
     assert traj[-1, angle] > 0.01
@@ -217,8 +218,8 @@ def test_positive_pitch_and_yaw_commands_give_positive_rates(channel: int, index
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_thrust_command_accelerates_along_its_sign(sign: float) -> None:
-    cmd, _ = normalized_to_physical(np.array([[0.0, 0.0, 0.0, 0.5 * sign]]), PARAMS)
-    traj = _fly(_state(), lambda j, s: cmd[0], 1.0)
+    cmd, _ = _physical(0.0, 0.0, 0.5 * sign)
+    traj = _fly(_state(), lambda j, s: cmd, 1.0)
     assert sign * traj[-1, dyn.IU] > 0.05
     assert sign * traj[-1, dyn.IX] > 0.0
 
@@ -297,37 +298,35 @@ def test_vehicle_without_thrust_drifts_with_the_current() -> None:
     assert ground_velocity_error(traj[-1]) < ground_velocity_error(traj[99])
 
 
-# --- normalized -> physical mapping ---------------------------------------------------------------
+# --- normalized -> physical mapping (World.set_command) -------------------------------------------
+
+_WORLD = World(parse_scenario({"path": [[0, 0, 10], [100, 0, 10]], "speed": 1.5,
+                               "vehicles": [{"id": 1}]}))
+
+
+def _physical(pitch: float, yaw: float, thrust: float) -> tuple[np.ndarray, bool]:
+    """The plant's physical command [T, delta_s, delta_r] for a normalized one, and whether
+    it held a non-finite value."""
+    bad = _WORLD.set_command(0, pitch, yaw, thrust)
+    return _WORLD.cmd[0].copy(), bad
+
 
 def test_normalized_to_physical_mapping_and_clipping() -> None:
-    controls = np.array([
-        [0.7, 1.0, -1.0, 1.0, 9.0],
-        [0.0, -0.5, 0.25, -0.5, 0.0],
-        [0.0, 3.0, -7.0, 2.0, 0.0],  # clipped to +-1
-    ])
-    for params in (PARAMS, P):
-        phys, n_bad = normalized_to_physical(controls, params)
-        assert n_bad == 0
-        assert phys == pytest.approx(np.array([
-            [T_MAX, -DELTA_MAX, DELTA_MAX],
-            [-0.5 * T_MAX, 0.5 * DELTA_MAX, -0.25 * DELTA_MAX],
-            [T_MAX, -DELTA_MAX, DELTA_MAX],
-        ]))
+    for (pitch, yaw, thrust), expected in (
+        ((1.0, -1.0, 1.0), [T_MAX, -DELTA_MAX, DELTA_MAX]),
+        ((-0.5, 0.25, -0.5), [-0.5 * T_MAX, 0.5 * DELTA_MAX, -0.25 * DELTA_MAX]),
+        ((3.0, -7.0, 2.0), [T_MAX, -DELTA_MAX, DELTA_MAX]),  # clipped to +-1
+    ):
+        phys, bad = _physical(pitch, yaw, thrust)
+        assert not bad
+        assert phys == pytest.approx(np.array(expected))
 
 
-def test_normalized_to_physical_replaces_and_counts_non_finite_values() -> None:
-    controls = np.array([
-        [np.nan, np.nan, 0.5, np.inf],   # channel 0 is ignored, so 2 bad values
-        [0.0, -np.inf, np.nan, 0.5],
-    ])
-    phys, n_bad = normalized_to_physical(controls, PARAMS)
-    assert n_bad == 4
-    assert phys == pytest.approx(np.array([
-        [0.0, 0.0, -0.5 * DELTA_MAX],
-        [0.5 * T_MAX, 0.0, 0.0],
-    ]))
-    with pytest.raises(ValueError):
-        normalized_to_physical(np.zeros((2, 3)), PARAMS)
+def test_normalized_to_physical_replaces_non_finite_values() -> None:
+    phys, bad = _physical(np.nan, 0.5, np.inf)
+    assert bad and phys == pytest.approx(np.array([0.0, 0.0, -0.5 * DELTA_MAX]))
+    phys, bad = _physical(-np.inf, np.nan, 0.5)
+    assert bad and phys == pytest.approx(np.array([0.5 * T_MAX, 0.0, 0.0]))
 
 
 # --- parameters, validation -----------------------------------------------------------------------

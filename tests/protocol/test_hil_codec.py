@@ -190,11 +190,9 @@ def test_codec_is_fast():
     assert enc < 15e-6 and dec < 15e-6, (enc, dec)
 
 
-def test_world_command_mapping_agrees_with_the_actuator_model():
-    """World.set_command's scalar mapping = plant_sim.actuators.normalized_to_physical."""
-    import numpy as np
-
-    from plant_sim.actuators import normalized_to_physical
+def test_world_command_mapping_follows_the_actuator_table():
+    """World.set_command: clip to [-1, 1], NaN/inf -> 0 (and say so), T = thrust T_max,
+    delta_s = -pitch delta_max, delta_r = -yaw delta_max (its docstring's table)."""
     from plant_sim.world import World
     from scenario.loader import parse_scenario
 
@@ -206,9 +204,12 @@ def test_world_command_mapping_agrees_with_the_actuator_model():
         pitch, yaw, thrust = (rng.choice(values) if rng.random() < 0.3 else rng.uniform(-2, 2)
                               for _ in range(3))
         bad = world.set_command(0, pitch, yaw, thrust)
-        ref, n_bad = normalized_to_physical(np.array([[0.0, pitch, yaw, thrust]]), world.vehicle)
-        assert world.cmd[0].tolist() == ref[0].tolist()
-        assert bad == (n_bad > 0)
+        clipped = [0.0 if not math.isfinite(c) else max(-1.0, min(1.0, c))
+                   for c in (thrust, pitch, yaw)]
+        t_max, delta_max = world.vehicle.T_max, world.vehicle.delta_max
+        assert world.cmd[0].tolist() == [clipped[0] * t_max, -clipped[1] * delta_max,
+                                         -clipped[2] * delta_max]
+        assert bad == (not all(math.isfinite(c) for c in (pitch, yaw, thrust)))
 
 
 def _random_message(cls: type, rng: random.Random) -> mavlink2.MAVLink_message:
