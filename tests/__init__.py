@@ -7,6 +7,7 @@
 - ``faults``: bad input, link and process faults, fuzzing and security.
 - ``tools``: the GCS tools (``gcs_tools``) and the benchmark (``bench``).
 - ``helpers``: what several test modules share (process harnesses, stand-in processes).
+- ``test_layering.py``: the package diagram of docs/architecture.md, checked from the imports.
 
 ``tests`` is a package so that test modules import their helpers as ``tests.helpers.*``:
 pytest puts the repository root on ``sys.path`` (the first folder above ``tests/`` without
