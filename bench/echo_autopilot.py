@@ -5,8 +5,8 @@ HEARTBEAT, then answers every state at once with a fixed HIL_ACTUATOR_CONTROLS (
 through the same sockets, codec and wait (comms.hil) as the real autopilot, but without the
 laws, the Zenoh link or the telemetry. A plant driven by these runs as fast as the lockstep's
 MAVLink transport allows on the machine: the ceiling of the SITL's real-time factor. It exits
-once the plant has been silent for ``--idle`` s (the plant exits after its duration) or on
-SIGINT/SIGTERM.
+once the plant has been silent for ``--idle`` s (the plant exits after its duration), if the
+plant never speaks within ``STARTUP_TIMEOUT`` s, or on SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from comms import hil
 
 THRUST = 0.5  # the fixed command: half thrust, fins centred
+STARTUP_TIMEOUT = 120.0  # wall s to wait for the plant's first state (it compiles at start-up)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,10 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     mav = hil.new_mavlink(args.sysid, hil.AUTOPILOT_COMPID)
     hello = mav.heartbeat_encode(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC,
                                  hil.ARMED_AUTO, 0, mavlink2.MAV_STATE_ACTIVE)
-    heard = time.monotonic()
+    started = time.monotonic()
+    heard: float | None = None  # the idle timer runs once the plant has spoken
     while not stop:
         if not hil.wait_readable([sock], 0.1):
-            if time.monotonic() - heard > args.idle:
+            now = time.monotonic()
+            if (now - started > STARTUP_TIMEOUT) if heard is None else (now - heard > args.idle):
                 break
             try:
                 sock.send(framer.pack(hello))  # until the plant knows our address
