@@ -57,12 +57,12 @@ def main(argv: list[str] | None = None) -> int:
             except OSError:
                 pass
             continue
-        heard = time.monotonic()
         while True:
             try:
                 data = sock.recv(4096)
             except (BlockingIOError, InterruptedError, ConnectionRefusedError):
-                break
+                break  # ConnectionRefused: the ICMP answer to a hello sent before the plant was up
+            heard = time.monotonic()
             sample = hil.decode_sensors(data)
             if sample is not None:
                 sock.send(framer.actuators(sample.time_usec, 0.0, 0.0, THRUST, hil.ARMED_AUTO))
