@@ -3,21 +3,30 @@
 Every combination of the ``--set`` values (a Cartesian product; a single value just overrides
 the key), times ``--seeds`` seeds, is one run of ``gcs_tools/mission.py`` with ``--ports
 auto`` and its own scenario name (so its own Zenoh fleet name): runs never share a port or a
-Zenoh key space, and ``--jobs`` of them go at once (then without the plant's busy wait,
-``SITL_SPIN_US=0``, which would take the CPU the other runs need, and unpinned, ``--no-pin``). A
-key is a dotted path into the scenario YAML, e.g. ``comms.loss.p``, ``comms.latency``,
-``speed``, ``controller.k_u``; a list item by its index (``vehicles.0.start.u``). Setting a
-``comms.loss`` field other than ``model`` while the loss model is ``none`` switches it to
-``bernoulli``. Seed k (1..N) sets ``comms.seed`` and ``sensors.seed``.
+Zenoh key space. A key is a dotted path into the scenario YAML, e.g. ``comms.loss.p``,
+``comms.latency``, ``speed``, ``controller.k_u``; a list item by its index
+(``vehicles.0.start.u``). Setting a ``comms.loss`` field other than ``model`` while the loss
+model is ``none`` switches it to ``bernoulli``. Seed k (1..N) sets ``comms.seed`` and
+``sensors.seed``.
 
-Output in ``--out DIR``: ``runs/<tag>/`` (each run's folder, as mission.py writes it),
-``sweep.csv`` (one row per run: the swept values, the seed, the exit status and the figures
-below), and ``sweep_<figure>.png`` (the chosen ``--plot`` figure against the first swept key:
-every run as a dot, the median over seeds as a line, one line per combination of the other
-keys).
+The runs go to a Dask cluster (``--cluster tcp://HOST:PORT``) or, without it, ``--jobs`` at a
+time on this machine (gcs_tools.sweep_cluster); each runs in a temporary folder of the worker
+and its folder comes back into ``--out`` (gcs_tools.sweep_task). Several runs sharing a
+machine run without the busy waits and CPU pinning a lone run uses. Everything is checked
+before anything starts: each combination's scenario, ``--seeds``, the end window.
+
+Output in ``--out DIR``: ``runs/<tag>/`` (each run's folder, as mission.py writes it, plus
+``sweep-row.json``: its row, which makes the folder complete), ``sweep.csv`` (one row per run:
+the swept values, the seed, the exit status, ``attempts`` (more than 1: a worker died with it),
+``worker``, ``wall_s`` and the figures below), ``sweep_summary.csv``, the plots and
+``sweep_report.md`` (gcs_tools.sweep_stats). The same command with the same ``--out`` skips
+the runs whose folder is complete, so an interrupted sweep finishes where it stopped. On
+SIGTERM or Ctrl-C the sweep stops its runs and writes its outputs with the rows it has, the
+interrupted runs marked ``stopped``, those not started ``not run`` (exit 143 / 130).
 
 Figures, measured from each run's tlog (gcs_tools.analysis), "end" = the run's last
-``--window`` s (default 60, at most half the run):
+``--window`` s (``auto``: 60 s or half the shortest run, whichever is less; a longer window is
+refused, as it would take in the approach):
 
 * ``final_cross_track_m``: the largest |(e_y, e_z)| over the vehicles at their last sample;
 * ``formation_error_m``: the largest along-track formation spread (max_j - min_j of
@@ -31,32 +40,37 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import hashlib
 import itertools
 import json
-import math
 import os
 import re
-import subprocess
+import shlex
+import shutil
+import signal
 import sys
 import time
-from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+import uuid
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
-import numpy as np
 import yaml
 
-from comms.hil import SPIN_ENV
-from gcs_tools.launch import REPO_ROOT
+from gcs_tools import sweep_stats
+from gcs_tools.sweep_task import FIGURES, NOT_RUN, STOPPED, figures, unpack
 
-FIGURES = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s", "loss_ratio",
-           "real_time_factor")
-MISSION = REPO_ROOT / "gcs_tools" / "mission.py"
 RUN_TIMEOUT = 3600.0  # wall s for one run
-PORT_RETRIES = 2  # re-runs of a run whose process lost its --ports auto port to another one
-PORT_TAKEN = "Address already in use"
+WINDOW_MAX = 60.0  # s: the longest end window --window auto picks
+ROW_FILE = "sweep-row.json"  # in a run folder: its row; the folder is complete when it ran
+COLUMNS = ("run", "seed", "exit_status", "attempts", "worker", "wall_s", *FIGURES,
+           "retried_from", "port_retries", "error")
+BAND_PLOTS = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s")
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+Row = dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -111,7 +125,8 @@ def _slug(value: Any) -> str:
 
 def plan(base: dict[str, Any], sets: Sequence[tuple[str, list[Any]]],
          seeds: int | None) -> list[RunSpec]:
-    """Every combination of the swept values times the seeds (seed None: the scenario's)."""
+    """Every combination of the swept values times the seeds (seed None: the scenario's).
+    Raises ValueError for a key that leads nowhere (an index past a list's end)."""
     keys = [k for k, _ in sets]
     seed_list: list[int | None] = list(range(1, seeds + 1)) if seeds else [None]
     specs = []
@@ -125,7 +140,11 @@ def plan(base: dict[str, Any], sets: Sequence[tuple[str, list[Any]]],
             tag = f"{index:03d}-" + "_".join(parts) if parts else f"{index:03d}"
             sc = copy.deepcopy(base)
             for k, v in zip(keys, combo, strict=True):
-                set_key(sc, k, v)
+                try:
+                    set_key(sc, k, v)
+                except (IndexError, KeyError, TypeError, ValueError) as e:
+                    raise ValueError(f"--set {k}={v}: no such place in the scenario "
+                                     f"({type(e).__name__}: {e})") from None
             if seed is not None:
                 set_key(sc, "comms.seed", seed)
                 set_key(sc, "sensors.seed", seed)
@@ -135,77 +154,104 @@ def plan(base: dict[str, Any], sets: Sequence[tuple[str, list[Any]]],
     return specs
 
 
-def figures(run_dir: Path, window: float) -> dict[str, float | None]:
-    """The figures of one run (module docstring), None where they cannot be computed."""
-    from gcs_tools.analysis import formation_error, formation_speed, load_tracks
-    from scenario.loader import load_scenario
+def _runs(tags: Sequence[str], total: int) -> str:
+    if len(tags) == total:
+        return f"every run, {total}" if total > 1 else "the run"
+    shown = ", ".join(tags[:3]) + (", ..." if len(tags) > 3 else "")
+    return f"{len(tags)} of {total} runs: {shown}"
 
-    out: dict[str, float | None] = dict.fromkeys(FIGURES)
-    sc = load_scenario(run_dir / "scenario.yaml")
-    tracks = {j: tr for j, tr in load_tracks(str(run_dir / "telemetry.tlog"), sc).items()
-              if len(tr.t)}
-    if tracks:
-        end = min(float(tr.t[-1]) for tr in tracks.values())
-        t0 = end - min(window, 0.5 * end)
-        out["final_cross_track_m"] = max(float(tr.e_norm[-1]) for tr in tracks.values())
-        ts, spread = formation_error(tracks)
-        sel = spread[ts >= t0] if len(ts) else spread
-        out["formation_error_m"] = float(np.max(sel)) if len(sel) else None
-        speed = formation_speed(tracks, t0, end)
-        out["formation_speed_m_s"] = speed if math.isfinite(speed) else None
+
+@dataclass
+class Checked:
+    """What :func:`check` found: the problems (each once), the end window, why that window,
+    and the CPUs a run takes (its largest fleet + the plant)."""
+
+    problems: list[str] = field(default_factory=list)
+    window: float = WINDOW_MAX
+    window_note: str = ""
+    cpus_per_run: int = 2
+
+
+def check(specs: Sequence[RunSpec], source: Path, window: str,
+          duration: float | None) -> Checked:
+    """Validate every run's scenario and the end window before anything starts."""
+    from comms.config import ConfigError
+    from scenario.loader import parse_scenario
+
+    found: dict[str, list[str]] = {}
+    durations: list[float] = []
+    out = Checked()
+    for spec in specs:
+        try:
+            sc = parse_scenario(spec.scenario, str(source))
+        except ConfigError as e:
+            found.setdefault(str(e), []).append(spec.tag)
+            continue
+        durations.append(duration or sc.duration)
+        out.cpus_per_run = max(out.cpus_per_run, len(sc.ids) + 1)
+    out.problems = [f"{msg} ({_runs(tags, len(specs))})" for msg, tags in found.items()]
+    if not durations:
+        return out
+    shortest = min(durations)
+    half = 0.5 * shortest
+    if window == "auto":
+        out.window = min(WINDOW_MAX, half)
+        out.window_note = (f"--window auto: the end window is the last {out.window:g} s of each "
+                           f"run (at most {WINDOW_MAX:g} s and half the shortest run, "
+                           f"{shortest:g} s)")
+        return out
     try:
-        summary = json.loads((run_dir / "summary.json").read_text())
-    except (OSError, ValueError):
-        summary = {}
-    out["loss_ratio"] = (summary.get("link") or {}).get("loss_ratio")
-    out["real_time_factor"] = (summary.get("wall") or {}).get("real_time_factor")
+        out.window = float(window)
+    except ValueError:
+        out.problems.append(f"--window {window!r}: expected a number of seconds or 'auto'")
+        return out
+    if not out.window > 0:
+        out.problems.append(f"--window {window}: must be > 0 s")
+    elif out.window > half:
+        out.problems.append(
+            f"--window {out.window:g} s is longer than half the shortest run ({shortest:g} s): "
+            f"the end window would take in the approach transient; use --window {half:g} or "
+            "less, or --window auto")
     return out
 
 
-def execute(spec: RunSpec, out_dir: Path, extra: Sequence[str], window: float,
-            python: str = sys.executable, parallel: bool = False) -> dict[str, Any]:
-    """Run one spec with mission.py; its CSV row. ``parallel``: other runs share the machine,
-    so no process busy-waits (comms.hil.wait_readable: a spinning plant takes the CPU the
-    other runs need) and none is pinned to a CPU (gcs_tools.placement: every run would pin
-    its plant to the same one)."""
-    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    if parallel:
-        env.setdefault(SPIN_ENV, "0")
-        extra = [*extra, "--no-pin"]
-    run_dir = out_dir / "runs" / spec.tag
-    run_dir.mkdir(parents=True, exist_ok=True)
-    src = run_dir.parent / f"{spec.tag}.yaml"
-    src.write_text(yaml.safe_dump(spec.scenario, sort_keys=False))
-    row: dict[str, Any] = {"run": spec.tag, **dict(spec.values), "seed": spec.seed}
-    t0 = time.monotonic()
-    for attempt in range(PORT_RETRIES + 1):
-        # --ports auto picks free ports before the children bind them: on a busy machine
-        # another program can take one in between (the run then fails at start): run again.
+def fingerprint(spec: RunSpec, mission_args: Sequence[str]) -> str:
+    """What makes a run the same run: its scenario and mission.py's options."""
+    text = json.dumps({"scenario": spec.scenario, "mission_args": list(mission_args)},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def save_row(run_dir: Path, row: Row, fp: str, window: float) -> None:
+    (run_dir / ROW_FILE).write_text(json.dumps({"fingerprint": fp, "window": window,
+                                                "row": row}, indent=1, default=str))
+
+
+def completed(specs: Sequence[RunSpec], out: Path, mission_args: Sequence[str],
+              window: float) -> dict[str, Row]:
+    """tag -> row of each run whose folder in ``out`` is complete: the same run (fingerprint),
+    exited cleanly, its tlog there. Its figures are measured again if the window changed."""
+    done: dict[str, Row] = {}
+    for spec in specs:
+        run_dir = out / "runs" / spec.tag
         try:
-            proc = subprocess.run(
-                [python, str(MISSION), str(src), "--out", str(run_dir), "--ports", "auto",
-                 "--quiet", *extra], cwd=REPO_ROOT, capture_output=True, text=True,
-                timeout=RUN_TIMEOUT, env=env)
-        except subprocess.TimeoutExpired:
-            row["exit_status"] = "timeout"
-            break
-        row["exit_status"] = proc.returncode
-        if proc.returncode == 0:
-            break
-        (run_dir / "sweep-error.txt").write_text(proc.stdout + proc.stderr)
-        if PORT_TAKEN not in proc.stdout + proc.stderr or attempt == PORT_RETRIES:
-            break
-    row["attempts"] = attempt + 1
-    row["wall_s"] = round(time.monotonic() - t0, 2)
-    try:
-        row.update(figures(run_dir, window))
-    except Exception as e:  # a run that left no usable tlog: its row says so
-        row["error"] = f"{type(e).__name__}: {e}"
-    return row
+            saved = json.loads((run_dir / ROW_FILE).read_text())
+        except (OSError, ValueError):
+            continue
+        fp = fingerprint(spec, mission_args)
+        row = saved.get("row") or {}
+        if (saved.get("fingerprint") != fp or row.get("exit_status") != 0
+                or not (run_dir / "telemetry.tlog").is_file()):
+            continue
+        if saved.get("window") != window:
+            row.update(figures(run_dir, window))
+            save_row(run_dir, row, fp, window)
+        done[spec.tag] = row
+    return done
 
 
-def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
-    columns: list[str] = []
+def write_csv(rows: Sequence[Row], keys: Sequence[str], path: Path) -> None:
+    columns = [COLUMNS[0], *keys, *COLUMNS[1:]]
     for row in rows:
         columns += [k for k in row if k not in columns]
     with open(path, "w", newline="") as f:
@@ -215,65 +261,35 @@ def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
             writer.writerow({k: "" if row.get(k) is None else row[k] for k in columns})
 
 
-def plot(rows: list[dict[str, Any]], keys: Sequence[str], figure: str, path: Path) -> bool:
-    """``figure`` against the first swept key (dots: runs; line: median over seeds)."""
-    if not keys:
-        return False
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    x_key, others = keys[0], list(keys[1:])
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
-    for row in rows:
-        groups.setdefault(tuple(row.get(k) for k in others), []).append(row)
-    drawn = False
-    for group, members in groups.items():
-        pts = [(r[x_key], r[figure]) for r in members
-               if isinstance(r.get(figure), int | float) and isinstance(r.get(x_key), int | float)]
-        if not pts:
-            continue
-        xs, ys = zip(*pts, strict=True)
-        label = ", ".join(f"{k}={v}" for k, v in zip(others, group, strict=True)) or None
-        line = ax.plot(sorted(set(xs)), [float(np.median([y for x, y in pts if x == u]))
-                                         for u in sorted(set(xs))], marker="o", label=label)[0]
-        ax.scatter(xs, ys, s=12, alpha=0.4, color=line.get_color())
-        drawn = True
-    if not drawn:
-        plt.close(fig)
-        return False
-    ax.set_xlabel(x_key)
-    ax.set_ylabel(figure)
-    ax.set_title(f"{figure} vs {x_key} ({len(rows)} runs; line: median)")
-    ax.grid(True, alpha=0.3)
-    if others:
-        ax.legend(fontsize="small")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
-
-
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="python -m gcs_tools.sweep",
-        description="Run a scenario over swept parameter values and seeds, in parallel; "
-        "write sweep.csv of per-run figures and a plot.")
+        description="Run a scenario over swept parameter values and seeds, in parallel on this "
+        "machine or on a Dask cluster; write sweep.csv (a row per run), sweep_summary.csv "
+        "(median and 5-95 %% percentiles over seeds, success rate), plots and sweep_report.md. "
+        "Runs already complete in --out are skipped.")
     ap.add_argument("scenario", type=Path, help="base scenario YAML")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2,...",
                     help="scenario key (dotted, e.g. comms.loss.p) and its values (repeatable)")
-    ap.add_argument("--seeds", type=int, default=0,
-                    help="runs per combination with seeds 1..N (default: the scenario's seed)")
+    ap.add_argument("--seeds", type=int, default=None,
+                    help="runs per combination, with seeds 1..N (>= 1; default: one run with "
+                    "the scenario's own seed)")
+    ap.add_argument("--cluster", metavar="tcp://HOST:PORT",
+                    help="run on the Dask cluster of this scheduler (dask scheduler / dask "
+                    "worker; README); default: this machine")
     ap.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
-                    help="runs at once (default: cores / 2; each run is N+2 processes)")
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
+                    help="without --cluster: runs at once (default: cores / 2; each run is "
+                    "N+2 processes)")
+    ap.add_argument("--out", type=Path, required=True,
+                    help="output folder (the same one again: complete runs are skipped)")
+    ap.add_argument("--rerun", action="store_true",
+                    help="run every run again, also those already complete in --out")
     ap.add_argument("--duration", type=float, help="override the scenario's duration, s")
-    ap.add_argument("--window", type=float, default=60.0,
-                    help="end window of the formation figures, s (default 60)")
+    ap.add_argument("--window", default="auto",
+                    help="end window of the formation figures, s, at most half the shortest "
+                    "run; 'auto' (default): 60 s or half the shortest run")
     ap.add_argument("--plot", default="formation_error_m", choices=FIGURES,
-                    help="figure to plot against the first swept key")
+                    help="figure of the heatmap (two keys swept), besides the band plots")
     ap.add_argument("--no-report", action="store_true",
                     help="pass --no-report to mission.py (no per-run plots: faster)")
     args = ap.parse_args(argv)
@@ -281,48 +297,156 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         args.sets = [parse_set(s) for s in args.set]
     except ValueError as e:
         ap.error(str(e))
-    if args.jobs < 1 or args.seeds < 0:
-        ap.error("--jobs must be >= 1 and --seeds >= 0")
+    if args.jobs < 1:
+        ap.error(f"--jobs {args.jobs}: must be >= 1")
+    if args.seeds is not None and args.seeds < 1:
+        ap.error(f"--seeds {args.seeds}: must be >= 1 (leave it out for the scenario's seed)")
+    if args.duration is not None and not args.duration > 0:
+        ap.error(f"--duration {args.duration:g}: must be > 0 s")
+    if args.cluster is not None and not re.fullmatch(r"[a-z0-9+]+://\S+", args.cluster):
+        ap.error(f"--cluster {args.cluster!r}: expected a scheduler address, tcp://HOST:PORT")
     return args
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = parse_args(argv)
-    from comms.config import ConfigError
-    from scenario.loader import parse_scenario
+def _outputs(args: argparse.Namespace, rows: list[Row], keys: list[str], where: str,
+             window: Checked, wall_s: float, argv: Sequence[str], ran: int, skipped: int
+             ) -> list[str]:
+    """sweep.csv, sweep_summary.csv, the plots and sweep_report.md; the plot files."""
+    out = args.out
+    write_csv(rows, keys, out / "sweep.csv")
+    summary = sweep_stats.summarize(rows, keys)
+    sweep_stats.write_summary(summary, out / "sweep_summary.csv")
+    plots = []
+    for fig in dict.fromkeys((args.plot, *BAND_PLOTS)):
+        if sweep_stats.band_plot(summary, keys, fig, out / f"sweep_{fig}.png"):
+            plots.append(f"sweep_{fig}.png")
+    for column, name in ((f"{args.plot}_median", args.plot), ("success_rate", "success_rate")):
+        if sweep_stats.heatmap(summary, keys, column, out / f"sweep_{name}_heatmap.png"):
+            plots.append(f"sweep_{name}_heatmap.png")
+    sweep_stats.write_report(
+        out / "sweep_report.md", command="python -m gcs_tools.sweep " + shlex.join(argv),
+        where=where, keys=keys, rows=rows, summary=summary, window=window.window, plots=plots,
+        wall_s=wall_s, ran=ran, skipped=skipped,
+        notes=[window.window_note, ""] if window.window_note else [])
+    return plots
 
-    base = yaml.safe_load(args.scenario.read_text()) or {}
-    specs = plan(base, args.sets, args.seeds or None)
-    for spec in specs:  # every combination must be a valid scenario before anything starts
+
+def _execute(args: argparse.Namespace, specs: Sequence[RunSpec], jobs: list[dict[str, Any]],
+             rows: dict[str, Row], skipped: int, checked: Checked, mission_args: list[str],
+             stop: Callable[[], bool]) -> str:
+    """Run ``jobs``, each result's folder unpacked into --out and its row into ``rows``, until
+    all are done or ``stop()``; where they ran."""
+    from gcs_tools.sweep_cluster import Progress, Runner
+
+    by_tag = {s.tag: s for s in specs}
+    sweep = jobs[0]["sweep"]
+    with Runner(args.cluster, args.jobs, checked.cpus_per_run) as runner:
+        where = runner.describe()
+        print(f"sweep: {len(specs)} runs -> {args.out}"
+              + (f" ({skipped} already complete there, skipped)" if skipped else "")
+              + f"; on {where}", flush=True)
+        progress = Progress(len(specs), skipped, sys.stdout)
+
+        def on_result(job: dict[str, Any], result: dict[str, Any]) -> None:
+            spec = by_tag[job["tag"]]
+            row = {"run": spec.tag, **dict(spec.values), "seed": spec.seed, **result["row"]}
+            starts = runner.attempts(sweep).get(spec.tag, [])
+            row["attempts"] = max(1, len(starts))
+            if len(starts) > 1:  # the workers that died with it
+                row["retried_from"] = " ".join(starts[:-1])
+            run_dir = args.out / "runs" / spec.tag
+            if result.get("archive"):
+                shutil.rmtree(run_dir, ignore_errors=True)
+                unpack(result["archive"], run_dir)
+                save_row(run_dir, row, fingerprint(spec, mission_args), checked.window)
+            rows[spec.tag] = row
+            note = (f"exit {row.get('exit_status')}, {args.plot} = {row.get(args.plot)}, on "
+                    f"{row.get('worker')}"
+                    + (f" ({row['attempts']} attempts)" if row["attempts"] > 1 else ""))
+            progress.update(spec.tag, row.get("exit_status") == 0, note)
+
+        pending = runner.submit(jobs)
         try:
-            parse_scenario(spec.scenario, f"{args.scenario} [{spec.tag}]")
-        except ConfigError as e:
-            print(f"sweep: run {spec.tag}: {e}", file=sys.stderr)
-            return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    extra = ["--duration", f"{args.duration:g}"] if args.duration else []
+            runner.wait(pending, on_result, stop)
+        finally:
+            if pending:
+                runner.stop(sweep, pending, on_result)
+            progress.close()
+    return where
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parse_args(argv)
+    from gcs_tools.sweep_cluster import ClusterError
+
+    try:
+        base = yaml.safe_load(args.scenario.read_text()) or {}
+    except (OSError, yaml.YAMLError) as e:
+        print(f"sweep: cannot read {args.scenario}: {e}", file=sys.stderr)
+        return 2
+    try:
+        specs = plan(base, args.sets, args.seeds)
+    except ValueError as e:
+        print(f"sweep: {e}; nothing started", file=sys.stderr)
+        return 2
+    checked = check(specs, args.scenario, args.window, args.duration)
+    if checked.problems:
+        for problem in checked.problems:
+            print(f"sweep: {problem}", file=sys.stderr)
+        print("sweep: nothing started", file=sys.stderr)
+        return 2
+    if checked.window_note:
+        print(f"sweep: {checked.window_note}", flush=True)
+    mission_args = ["--duration", f"{args.duration:g}"] if args.duration else []
     if args.no_report:
-        extra.append("--no-report")
-    print(f"sweep: {len(specs)} runs, {args.jobs} at a time -> {args.out}", flush=True)
-    t0 = time.monotonic()
-    rows: list[dict[str, Any]] = [{}] * len(specs)
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        parallel = args.jobs > 1 and len(specs) > 1
-        futures = {pool.submit(execute, s, args.out, extra, args.window, parallel=parallel): s
-                   for s in specs}
-        for done, fut in enumerate(futures, 1):
-            spec = futures[fut]
-            rows[spec.index] = fut.result()
-            print(f"sweep: [{done}/{len(specs)}] {spec.tag}: exit {rows[spec.index]['exit_status']}"
-                  f", {args.plot} = {rows[spec.index].get(args.plot)}", flush=True)
-    write_csv(rows, args.out / "sweep.csv")
+        mission_args.append("--no-report")
     keys = [k for k, _ in args.sets]
-    png = args.out / f"sweep_{args.plot}.png"
-    drew = plot(rows, keys, args.plot, png)
-    failed = sum(1 for r in rows if r.get("exit_status") != 0)
-    print(f"sweep: done in {time.monotonic() - t0:.1f} s: {args.out / 'sweep.csv'}"
-          + (f", {png}" if drew else "") + (f"; {failed} run(s) failed" if failed else ""))
-    return 0 if failed == 0 else 1
+    done = {} if args.rerun else completed(specs, args.out, mission_args, checked.window)
+    todo = [s for s in specs if s.tag not in done]
+    rows: dict[str, Row] = {tag: row for tag, row in done.items()}
+    sweep = uuid.uuid4().hex[:12]
+    parallel = (args.cluster is not None or args.jobs > 1) and len(todo) > 1
+    jobs = [{"sweep": sweep, "tag": s.tag, "scenario": s.scenario, "extra": mission_args,
+             "window": checked.window, "parallel": parallel, "timeout": RUN_TIMEOUT}
+            for s in todo]
+    stopped: list[int] = []
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stopped.append(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in EXIT_SIGNAL}
+    t0 = time.monotonic()
+    where = "-"
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        if todo:
+            where = _execute(args, specs, jobs, rows, len(done), checked, mission_args,
+                             lambda: bool(stopped))
+        else:
+            print(f"sweep: all {len(specs)} runs already complete in {args.out}", flush=True)
+    except ClusterError as e:
+        print(f"sweep: {e}", file=sys.stderr)
+        if not rows:
+            return 2
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    ordered = [rows.get(s.tag) or {"run": s.tag, **dict(s.values), "seed": s.seed,
+                                   "exit_status": NOT_RUN} for s in specs]
+    ran = sum(1 for tag, r in rows.items()
+              if tag not in done and r.get("exit_status") not in (NOT_RUN, STOPPED))
+    plots = _outputs(args, ordered, keys, where, checked, time.monotonic() - t0, argv, ran,
+                     len(done))
+    failed = sum(1 for r in ordered if r.get("exit_status") not in (0, NOT_RUN, STOPPED))
+    not_run = sum(1 for r in ordered if r.get("exit_status") in (NOT_RUN, STOPPED))
+    print(f"sweep: done in {time.monotonic() - t0:.1f} s: {args.out / 'sweep.csv'}, "
+          f"sweep_summary.csv, sweep_report.md, {len(plots)} plot(s)"
+          + (f"; {failed} run(s) failed" if failed else "")
+          + (f"; {not_run} stopped or not run" if not_run else ""), flush=True)
+    if stopped:
+        return EXIT_SIGNAL[signal.Signals(stopped[0])]
+    return 0 if failed == 0 and not_run == 0 else 1
 
 
 if __name__ == "__main__":
