@@ -66,7 +66,7 @@ RUN_TIMEOUT = 3600.0  # wall s for one run
 WINDOW_MAX = 60.0  # s: the longest end window --window auto picks
 ROW_FILE = "sweep-row.json"  # in a run folder: its row; the folder is complete when it ran
 COLUMNS = ("run", "seed", "exit_status", "attempts", "worker", "wall_s", *FIGURES,
-           "retried_from", "port_retries", "error")
+           "retried_from", "setup_retries", "error")
 BAND_PLOTS = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s")
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 

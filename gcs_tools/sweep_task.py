@@ -23,6 +23,7 @@ import io
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -43,8 +44,11 @@ from gcs_tools.launch import REPO_ROOT, child_env
 MISSION = REPO_ROOT / "gcs_tools" / "mission.py"
 FIGURES = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s", "loss_ratio",
            "real_time_factor")
-PORT_RETRIES = 2  # re-runs of a run whose process lost its --ports auto port to another one
-PORT_TAKEN = "Address already in use"
+SETUP_RETRIES = 2  # re-runs of a run that failed in its set-up, before its clock ran
+# --ports auto picks free ports before the children bind them: on a busy machine another program
+# can take one in between; and on a loaded machine a plant can take longer to answer than the
+# GCS waits to connect or arm.  Neither is a property of the run: run it again.
+SETUP_FAILURES = ("Address already in use", "connect failed:", "launch failed:")
 STOP_GRACE = 20.0  # wall s a stopped mission.py gets to stop its children before SIGKILL
 POLL = 0.25  # wall s between looks at a running mission.py
 NOT_RUN = "not run"
@@ -197,15 +201,16 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
         src.write_text(yaml.safe_dump(job["scenario"], sort_keys=False))
         run_dir = Path(tmp) / tag
         log = Path(tmp) / "sweep-mission.out"
-        for retry in range(PORT_RETRIES + 1):
+        for retry in range(SETUP_RETRIES + 1):
+            if retry:
+                shutil.rmtree(run_dir, ignore_errors=True)
             status = _mission([str(MISSION), str(src), "--out", str(run_dir), "--ports", "auto",
                                "--quiet", *extra], log, env, sweep, job["timeout"])
             text = log.read_text(errors="replace")
-            # --ports auto picks free ports before the children bind them: on a busy machine
-            # another program can take one in between (the run then fails at start): run again.
-            if status == 0 or PORT_TAKEN not in text or retry == PORT_RETRIES:
+            if (status in (0, STOPPED) or retry == SETUP_RETRIES
+                    or not any(f in text for f in SETUP_FAILURES)):
                 break
-        row.update(exit_status=status, port_retries=retry,
+        row.update(exit_status=status, setup_retries=retry,
                    wall_s=round(time.monotonic() - t0, 2))
         run_dir.mkdir(exist_ok=True)
         if status != 0:
