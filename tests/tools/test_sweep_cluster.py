@@ -20,7 +20,7 @@ import pytest
 from gcs_tools.ports import PortAllocator
 from tests.helpers import ROOT
 
-DASK = Path(sys.executable).parent / "dask"
+DASK = [sys.executable, "-m", "dask"]  # the `dask` command of this Python
 SCENARIO = ROOT / "scenarios" / "paper-fig3.4.yaml"
 RUN_FILES = ("telemetry.tlog", "mission.log", "plant.log", "autopilot-1.log", "scenario.yaml",
              "sweep-row.json")
@@ -46,11 +46,10 @@ class Cluster:
 
     def start(self, workers: int) -> None:
         host, port = self.address.removeprefix("tcp://").split(":")
-        self._start("scheduler", [str(DASK), "scheduler", "--host", host, "--port", port,
+        self._start("scheduler", [*DASK, "scheduler", "--host", host, "--port", port,
                                   "--no-dashboard"])
         for k in range(workers):
-            self.workers.append(self._start(f"worker{k + 1}", [str(DASK), "worker",
-                                                               self.address]))
+            self.workers.append(self._start(f"worker{k + 1}", [*DASK, "worker", self.address]))
         from distributed import Client
 
         with Client(self.address, timeout=60) as client:
