@@ -22,8 +22,8 @@ from tests.helpers import ROOT
 
 DASK = [sys.executable, "-m", "dask"]  # the `dask` command of this Python
 SCENARIO = ROOT / "scenarios" / "paper-fig3.4.yaml"
-RUN_FILES = ("telemetry.tlog", "mission.log", "plant.log", "autopilot-1.log", "scenario.yaml",
-             "sweep-row.json")
+RUN_FILES = ("telemetry.tlog", "telemetry.csv", "summary.json", "plot_overview.png",
+             "mission.log", "plant.log", "autopilot-1.log", "scenario.yaml", "sweep-row.json")
 
 
 class Cluster:
@@ -97,7 +97,7 @@ def cluster(tmp: Path, workers: int = 2) -> Iterator[Cluster]:
 def _sweep(out: Path, *extra: str) -> list[str]:
     return [sys.executable, "-m", "gcs_tools.sweep", str(SCENARIO), "--set",
             "comms.loss.p=0,0.5", "--set", "comms.latency=0,0.2", "--duration", "10",
-            "--no-report", "--out", str(out), *extra]
+            "--out", str(out), *extra]
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
@@ -137,6 +137,8 @@ def test_two_worker_cluster_runs_a_2x2_sweep(tmp_path):
         assert float(r["wall_s"]) > 0
         for name in RUN_FILES:
             assert (out / "runs" / r["run"] / name).stat().st_size > 0, (r["run"], name)
+        loss = float(r["loss_ratio"])  # the swept value reached the run on the worker
+        assert loss == 0.0 if r["comms.loss.p"] == "0" else 0.3 < loss < 0.7
     for k in (1, 2):  # nothing of a run stays in the worker's own folder
         assert not list((tmp_path / "cluster" / f"worker{k}").rglob("telemetry.tlog"))
     assert "each run takes 2 CPU(s)" in proc.stdout  # 2-CPU workers: one run at a time
@@ -156,7 +158,7 @@ def test_killed_worker_run_is_retried_on_the_other(tmp_path):
     with cluster(tmp_path / "cluster") as c:
         addresses = c.worker_addresses()
         victim = c.workers[0]
-        sweep = subprocess.Popen(_sweep(out, "--cluster", c.address), cwd=tmp_path,
+        sweep = subprocess.Popen(_sweep(out, "--cluster", c.address, "--no-report"), cwd=tmp_path,
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             deadline = time.monotonic() + 300
