@@ -320,8 +320,9 @@ def _outputs(args: argparse.Namespace, rows: list[Row], keys: list[str], where: 
     for fig in dict.fromkeys((args.plot, *BAND_PLOTS)):
         if sweep_stats.band_plot(summary, keys, fig, out / f"sweep_{fig}.png"):
             plots.append(f"sweep_{fig}.png")
-    for column, name in ((f"{args.plot}_median", args.plot), ("success_rate", "success_rate")):
-        if sweep_stats.heatmap(summary, keys, column, out / f"sweep_{name}_heatmap.png"):
+    for column, name, limits in ((f"{args.plot}_median", args.plot, None),
+                                 ("success_rate", "success_rate", (0.0, 1.0))):
+        if sweep_stats.heatmap(summary, keys, column, out / f"sweep_{name}_heatmap.png", limits):
             plots.append(f"sweep_{name}_heatmap.png")
     sweep_stats.write_report(
         out / "sweep_report.md", command="python -m gcs_tools.sweep " + shlex.join(argv),

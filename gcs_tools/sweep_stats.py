@@ -20,6 +20,10 @@ import numpy as np
 from gcs_tools.sweep_task import FIGURES, NOT_RUN, STOPPED
 
 SUCCESS_CROSS_TRACK_M = 1.0
+# An axis or colour scale spans at least this fraction of the largest |value| (and at least
+# MIN_SPAN_ABS): autoscaling would otherwise draw 1e-4 m of seed noise on a 6 m error as a trend.
+MIN_SPAN_REL = 0.2
+MIN_SPAN_ABS = 1e-3
 SUCCESS_FORMATION_M = 0.5
 STATS = (("median", 50.0), ("p5", 5.0), ("p95", 95.0))
 
@@ -76,6 +80,16 @@ def _pyplot() -> Any:
     return plt
 
 
+def honest_limits(values: Sequence[float]) -> tuple[float, float]:
+    """Limits of an axis for ``values``: their range, widened about its middle to at least
+    MIN_SPAN_REL of the largest magnitude (and MIN_SPAN_ABS)."""
+    lo, hi = float(min(values)), float(max(values))
+    span = max(hi - lo, MIN_SPAN_REL * max(abs(lo), abs(hi)), MIN_SPAN_ABS)
+    mid = 0.5 * (lo + hi)
+    pad = 0.05 * span
+    return mid - 0.5 * span - pad, mid + 0.5 * span + pad
+
+
 def _axis(values: Sequence[Any]) -> tuple[list[float], list[str] | None]:
     """Positions of the x values: the numbers themselves, or 0, 1, ... with labels."""
     nums = [_number(v) for v in values]
@@ -98,7 +112,7 @@ def band_plot(summary: Sequence[Row], keys: Sequence[str], figure: str, path: Pa
         groups.setdefault(tuple(row.get(k) for k in others), []).append(row)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    drawn = False
+    drawn: list[float] = []
     for combo, members in groups.items():
         pts = sorted((where[r[x_key]], r[f"{figure}_median"], r[f"{figure}_p5"],
                       r[f"{figure}_p95"]) for r in members if r[f"{figure}_median"] is not None)
@@ -108,10 +122,12 @@ def band_plot(summary: Sequence[Row], keys: Sequence[str], figure: str, path: Pa
         label = ", ".join(f"{k}={v}" for k, v in zip(others, combo, strict=True)) or "median"
         line = ax.plot(x, med, marker="o", label=label)[0]
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-        drawn = True
+        drawn += lo + hi
     if not drawn:
         plt.close(fig)
         return False
+    ax.set_ylim(*honest_limits(drawn))
+    ax.ticklabel_format(axis="y", useOffset=False)
     if labels is not None:
         ax.set_xticks(pos, labels)
     runs = sum(int(r["runs"]) for r in summary)
@@ -127,9 +143,11 @@ def band_plot(summary: Sequence[Row], keys: Sequence[str], figure: str, path: Pa
     return True
 
 
-def heatmap(summary: Sequence[Row], keys: Sequence[str], column: str, path: Path) -> bool:
+def heatmap(summary: Sequence[Row], keys: Sequence[str], column: str, path: Path,
+            limits: tuple[float, float] | None = None) -> bool:
     """``column`` (e.g. ``formation_error_m_median``, ``success_rate``) over the two swept
-    keys, each cell labelled with its value.  False unless exactly two keys are swept."""
+    keys, each cell labelled with its value, the colours over ``limits`` (default:
+    :func:`honest_limits`).  False unless exactly two keys are swept."""
     if len(keys) != 2:
         return False
     ys, xs = (list(dict.fromkeys(r[k] for r in summary)) for k in keys)
@@ -142,19 +160,21 @@ def heatmap(summary: Sequence[Row], keys: Sequence[str], column: str, path: Path
         return False
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 3.2, 0.8 * len(ys) + 2.4))
-    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    finite = grid[np.isfinite(grid)]
+    vmin, vmax = limits or honest_limits(list(finite))
+    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax)
     ax.set_xticks(range(len(xs)), [str(x) for x in xs])
     ax.set_yticks(range(len(ys)), [str(y) for y in ys])
     ax.set_xlabel(keys[1])
     ax.set_ylabel(keys[0])
-    finite = grid[np.isfinite(grid)]
-    mid = 0.5 * (float(finite.min()) + float(finite.max()))
     for i in range(len(ys)):
         for j in range(len(xs)):
             if np.isfinite(grid[i, j]):
                 ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize="small",
-                        color="black" if grid[i, j] > mid else "white")
-    fig.colorbar(im, ax=ax, label=column)
+                        color="black" if im.norm(grid[i, j]) > 0.6 else "white")
+    bar = fig.colorbar(im, ax=ax, label=column)
+    bar.formatter.set_useOffset(False)
+    bar.update_ticks()
     ax.set_title(column, fontsize="medium")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

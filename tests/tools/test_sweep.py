@@ -174,6 +174,14 @@ def test_report_tables_and_plots(tmp_path):
     assert (tmp_path / "heat.png").stat().st_size > 1000
 
 
+def test_plot_limits_do_not_magnify_seed_noise():
+    lo, hi = sweep_stats.honest_limits([6.64501, 6.64509])  # 1e-4 m on a 6.6 m error
+    assert hi - lo >= 0.2 * 6.645 and lo < 6.64501 and hi > 6.64509
+    assert sweep_stats.honest_limits([0.0, 0.5]) == pytest.approx((-0.025, 0.525))
+    lo, hi = sweep_stats.honest_limits([0.0, 0.0])
+    assert lo < 0.0 < hi
+
+
 def test_resume_takes_only_complete_runs_of_the_same_sweep(tmp_path):
     specs = sweep.plan(yaml.safe_load(PAPER.read_text()), [sweep.parse_set("speed=1.5,2,2.5")],
                        None)
