@@ -266,7 +266,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         prog="python -m gcs_tools.sweep",
         description="Run a scenario over swept parameter values and seeds, in parallel on this "
         "machine or on a Dask cluster; write sweep.csv (a row per run), sweep_summary.csv "
-        "(median and 5-95 %% percentiles over seeds, success rate), plots and sweep_report.md. "
+        "(median and 5-95 % percentiles over seeds, success rate), plots and sweep_report.md. "
         "Runs already complete in --out are skipped.")
     ap.add_argument("scenario", type=Path, help="base scenario YAML")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2,...",
@@ -342,6 +342,7 @@ def _execute(args: argparse.Namespace, specs: Sequence[RunSpec], jobs: list[dict
     by_tag = {s.tag: s for s in specs}
     sweep = jobs[0]["sweep"]
     with Runner(args.cluster, args.jobs, checked.cpus_per_run) as runner:
+        args.out.mkdir(parents=True, exist_ok=True)
         where = runner.describe()
         print(f"sweep: {len(specs)} runs -> {args.out}"
               + (f" ({skipped} already complete there, skipped)" if skipped else "")
@@ -420,7 +421,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.monotonic()
     where = "-"
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
         if todo:
             where = _execute(args, specs, jobs, rows, len(done), checked, mission_args,
                              lambda: bool(stopped))
