@@ -228,9 +228,9 @@ def write_report(path: Path, *, command: str, where: str, keys: Sequence[str],
         f"Command: `{command}`", "",
         f"{len(rows)} runs: {len(failed)} failed, {len(not_run)} stopped or not run"
         + (f", {skipped} already complete from an earlier invocation" if skipped else "")
-        + f". This invocation ran {ran} on {where} in {wall_s:.0f} s"
+        + f". This invocation ran {ran} in {wall_s:.0f} s"
         + (f" ({3600.0 * ran / wall_s:.0f} runs per hour)" if wall_s > 0 and ran else "")
-        + f"; {len(workers)} worker(s) ran the sweep's runs.", "",
+        + f"; {len(workers)} worker(s) ran the sweep's runs. Where: {where}.", "",
         *[f"{n}" for n in notes],
         "## Figures", "",
         f"Each figure is measured from the run's tlog; the end window is the run's last "
