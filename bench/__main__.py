@@ -59,7 +59,7 @@ from bench.procmon import ProcessMonitor
 from bench.scenarios import formation
 from comms.hil import SPIN_ENV
 from gcs_tools.ports import PortAllocator
-from gcs_tools.sweep import PORT_RETRIES, PORT_TAKEN
+from gcs_tools.sweep_task import PORT_TAKEN, SETUP_RETRIES
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"
@@ -140,9 +140,9 @@ def sitl_run(scenario: Path, work: Path, extra: list[str] = (),
              env: dict[str, str] | None = None) -> dict[str, Any]:
     """One mission.py run; the plant's stats and the per-kind memory and CPU. A run whose
     process lost its ``--ports auto`` port to another program before binding it is run again
-    (gcs_tools.sweep.PORT_RETRIES times)."""
+    (gcs_tools.sweep_task.SETUP_RETRIES times)."""
     out = work / "run"
-    for _ in range(PORT_RETRIES + 1):
+    for _ in range(SETUP_RETRIES + 1):
         code, total, kinds = _monitored(
             [sys.executable, str(MISSION), str(scenario), "--out", str(out), "--ports", "auto",
              "--quiet", *extra], ROOT, work / "mission.out", env)

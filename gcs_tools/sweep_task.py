@@ -48,7 +48,8 @@ SETUP_RETRIES = 2  # re-runs of a run that failed in its set-up, before its cloc
 # --ports auto picks free ports before the children bind them: on a busy machine another program
 # can take one in between; and on a loaded machine a plant can take longer to answer than the
 # GCS waits to connect or arm.  Neither is a property of the run: run it again.
-SETUP_FAILURES = ("Address already in use", "connect failed:", "launch failed:")
+PORT_TAKEN = "Address already in use"
+SETUP_FAILURES = (PORT_TAKEN, "connect failed:", "launch failed:")
 STOP_GRACE = 20.0  # wall s a stopped mission.py gets to stop its children before SIGKILL
 POLL = 0.25  # wall s between looks at a running mission.py
 NOT_RUN = "not run"
