@@ -17,7 +17,9 @@
   (``python -m gcs_tools.report DIR``: CSV, summary.json) and :mod:`~gcs_tools.plots`.
 - Other entry points: ``python -m gcs_tools.fleet`` (start the processes for a ground
   station of your own), ``python -m gcs_tools.monitor`` (watch running vehicles),
-  ``python -m gcs_tools.sweep`` (parameter sweeps and Monte-Carlo seeds).
+  ``python -m gcs_tools.sweep`` (parameter sweeps and Monte-Carlo seeds, here or on a Dask
+  cluster: :mod:`~gcs_tools.sweep_cluster` where the runs go, :mod:`~gcs_tools.sweep_task`
+  one run on a worker, :mod:`~gcs_tools.sweep_stats` the statistics and the report).
 
 May import: :mod:`geometry`, :mod:`laws`, :mod:`comms` and :mod:`scenario`. Never the
 autopilot's or the plant's modules: the ground station knows the vehicles only through
