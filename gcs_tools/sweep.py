@@ -164,9 +164,11 @@ def _runs(tags: Sequence[str], total: int) -> str:
 @dataclass
 class Checked:
     """What :func:`check` found: the problems (each once), the end window, why that window,
-    and the CPUs a run takes (its largest fleet + the plant)."""
+    the CPUs a run takes (its largest fleet + the plant), and each run's resolved scenario
+    (every default filled in, a waypoint file read: what travels to the worker)."""
 
     problems: list[str] = field(default_factory=list)
+    scenarios: dict[str, dict[str, Any]] = field(default_factory=dict)
     window: float = WINDOW_MAX
     window_note: str = ""
     cpus_per_run: int = 2
@@ -177,6 +179,7 @@ def check(specs: Sequence[RunSpec], source: Path, window: str,
     """Validate every run's scenario and the end window before anything starts."""
     from comms.config import ConfigError
     from scenario.loader import parse_scenario
+    from scenario.writer import scenario_to_dict
 
     found: dict[str, list[str]] = {}
     durations: list[float] = []
@@ -187,6 +190,7 @@ def check(specs: Sequence[RunSpec], source: Path, window: str,
         except ConfigError as e:
             found.setdefault(str(e), []).append(spec.tag)
             continue
+        out.scenarios[spec.tag] = scenario_to_dict(sc)
         durations.append(duration or sc.duration)
         out.cpus_per_run = max(out.cpus_per_run, len(sc.ids) + 1)
     out.problems = [f"{msg} ({_runs(tags, len(specs))})" for msg, tags in found.items()]
@@ -215,9 +219,9 @@ def check(specs: Sequence[RunSpec], source: Path, window: str,
     return out
 
 
-def fingerprint(spec: RunSpec, mission_args: Sequence[str]) -> str:
-    """What makes a run the same run: its scenario and mission.py's options."""
-    text = json.dumps({"scenario": spec.scenario, "mission_args": list(mission_args)},
+def fingerprint(scenario: dict[str, Any], mission_args: Sequence[str]) -> str:
+    """What makes a run the same run: its (resolved) scenario and mission.py's options."""
+    text = json.dumps({"scenario": scenario, "mission_args": list(mission_args)},
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -228,7 +232,7 @@ def save_row(run_dir: Path, row: Row, fp: str, window: float) -> None:
 
 
 def completed(specs: Sequence[RunSpec], out: Path, mission_args: Sequence[str],
-              window: float) -> dict[str, Row]:
+              window: float, scenarios: dict[str, dict[str, Any]]) -> dict[str, Row]:
     """tag -> row of each run whose folder in ``out`` is complete: the same run (fingerprint),
     exited cleanly, its tlog there. Its figures are measured again if the window changed."""
     done: dict[str, Row] = {}
@@ -238,7 +242,7 @@ def completed(specs: Sequence[RunSpec], out: Path, mission_args: Sequence[str],
             saved = json.loads((run_dir / ROW_FILE).read_text())
         except (OSError, ValueError):
             continue
-        fp = fingerprint(spec, mission_args)
+        fp = fingerprint(scenarios[spec.tag], mission_args)
         row = saved.get("row") or {}
         if (saved.get("fingerprint") != fp or row.get("exit_status") != 0
                 or not (run_dir / "telemetry.tlog").is_file()):
@@ -360,7 +364,8 @@ def _execute(args: argparse.Namespace, specs: Sequence[RunSpec], jobs: list[dict
             if result.get("archive"):
                 shutil.rmtree(run_dir, ignore_errors=True)
                 unpack(result["archive"], run_dir)
-                save_row(run_dir, row, fingerprint(spec, mission_args), checked.window)
+                save_row(run_dir, row, fingerprint(checked.scenarios[spec.tag], mission_args),
+                         checked.window)
             rows[spec.tag] = row
             note = (f"exit {row.get('exit_status')}, {args.plot} = {row.get(args.plot)}, on "
                     f"{row.get('worker')}"
@@ -404,12 +409,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.no_report:
         mission_args.append("--no-report")
     keys = [k for k, _ in args.sets]
-    done = {} if args.rerun else completed(specs, args.out, mission_args, checked.window)
+    done = {} if args.rerun else completed(specs, args.out, mission_args, checked.window,
+                                           checked.scenarios)
     todo = [s for s in specs if s.tag not in done]
     rows: dict[str, Row] = {tag: row for tag, row in done.items()}
     sweep = uuid.uuid4().hex[:12]
     parallel = (args.cluster is not None or args.jobs > 1) and len(todo) > 1
-    jobs = [{"sweep": sweep, "tag": s.tag, "scenario": s.scenario, "extra": mission_args,
+    jobs = [{"sweep": sweep, "tag": s.tag, "scenario": checked.scenarios[s.tag],
+             "extra": mission_args,
              "window": checked.window, "parallel": parallel, "timeout": RUN_TIMEOUT}
             for s in todo]
     stopped: list[int] = []

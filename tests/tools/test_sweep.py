@@ -183,19 +183,43 @@ def test_plot_limits_do_not_magnify_seed_noise():
 
 
 def test_resume_takes_only_complete_runs_of_the_same_sweep(tmp_path):
-    specs = sweep.plan(yaml.safe_load(PAPER.read_text()), [sweep.parse_set("speed=1.5,2,2.5")],
+    specs = sweep.plan(yaml.safe_load(PAPER.read_text()), [sweep.parse_set("speed=1.5,1.8,2")],
                        None)
     args = ["--duration", "10"]
+    scenarios = sweep.check(specs, PAPER, "auto", 10.0).scenarios
     for spec, status in zip(specs, (0, 0, 1), strict=True):
         run_dir = tmp_path / "runs" / spec.tag
         run_dir.mkdir(parents=True)
         (run_dir / "telemetry.tlog").write_bytes(b"x")
         sweep.save_row(run_dir, {"run": spec.tag, "exit_status": status},
-                       sweep.fingerprint(spec, args), 5.0)
-    assert set(sweep.completed(specs, tmp_path, args, 5.0)) == {specs[0].tag, specs[1].tag}
-    assert sweep.completed(specs, tmp_path, ["--duration", "20"], 5.0) == {}  # other runs
+                       sweep.fingerprint(scenarios[spec.tag], args), 5.0)
+
+    def complete(mission_args: list[str]) -> set[str]:
+        return set(sweep.completed(specs, tmp_path, mission_args, 5.0, scenarios))
+
+    assert complete(args) == {specs[0].tag, specs[1].tag}
+    assert complete(["--duration", "20"]) == set()  # other runs
     (tmp_path / "runs" / specs[1].tag / "telemetry.tlog").unlink()  # not complete any more
-    assert set(sweep.completed(specs, tmp_path, args, 5.0)) == {specs[0].tag}
+    assert complete(args) == {specs[0].tag}
+
+
+def test_runs_carry_their_resolved_scenario(tmp_path):
+    """A waypoint file next to the base scenario is read before the runs go anywhere: the
+    scenario a worker gets stands alone (no shared file system needed)."""
+    base = yaml.safe_load(PAPER.read_text())
+    (tmp_path / "line.waypoints").write_text(
+        "QGC WPL 110\n0\t1\t1\t16\t0\t0\t0\t0\t0\t0\t0\t1\n"
+        "1\t0\t1\t16\t0\t0\t0\t0\t0\t500\t5\t1\n")
+    base["path"] = "line.waypoints"
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(base))
+    specs = sweep.plan(base, [sweep.parse_set("speed=1.5,2")], None)
+    checked = sweep.check(specs, tmp_path / "s.yaml", "auto", None)
+    assert not checked.problems
+    for spec in specs:
+        resolved = checked.scenarios[spec.tag]
+        assert isinstance(resolved["path"], list) and len(resolved["path"]) == 2
+        assert parse_scenario(yaml.safe_load(yaml.safe_dump(resolved))).speed == dict(
+            spec.values)["speed"]
 
 
 def test_run_folder_travels_as_tar_gz(tmp_path):
