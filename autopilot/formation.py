@@ -22,7 +22,10 @@ Link statistics in telemetry (:meth:`Formation.link_summary`, NAMED_VALUE_FLOAT)
 ``lnk_rx``, ``lnk_lost``, ``lnk_late``, ``lnk_age``, ``lnk_nbrs`` (autopilot.telemetry), and
 ``lnk_rej`` (samples dropped as bad, from the future, with an implausible seq, from outside the
 fleet or the linkage, or replayed: comms.channel, autopilot.neighbours) and ``lnk_blk``
-(samples lost in a ``comms.blackout`` window).
+(samples lost in a ``comms.blackout`` window); ``lnk_lost`` by cause: ``lnk_snr`` (the loss
+model's draw: the packet error at the SNR of its range with ``comms.loss.model: acoustic``),
+``lnk_col`` (collisions), ``lnk_hd`` (half-duplex: sent while this vehicle's modem transmitted),
+``lnk_oor`` (out of range).
 """
 
 from __future__ import annotations
@@ -156,13 +159,20 @@ class Formation:
         return [
             ("lnk_sent", float(st.sent)),
             ("lnk_rx", float(sum(lk["delivered"] for lk in links))),
-            ("lnk_lost", float(sum(lk["lost"] + lk["out_of_range"] for lk in links))),
+            ("lnk_lost", float(sum(lk["lost"] + lk["out_of_range"] + lk["collision"]
+                                   + lk["half_duplex"] for lk in links))),
             ("lnk_late", float(sum(lk["late"] for lk in links))),
             ("lnk_age", max(ages) if ages else -1.0),
             ("lnk_nbrs", float(len(self.estimator.live))),
             ("lnk_rej", float(self.channel.rejected + sum(self.estimator.rejected_stale.values())
                               + sum(self.estimator.rejected_unknown.values()))),
             ("lnk_blk", float(self.channel.blacked_out)),
+            # Losses by cause (issue 17): the loss model's draw (the SNR's packet error with
+            # the acoustic model), collisions, half-duplex, out of range.
+            ("lnk_snr", float(sum(lk["lost"] for lk in links))),
+            ("lnk_col", float(sum(lk["collision"] for lk in links))),
+            ("lnk_hd", float(sum(lk["half_duplex"] for lk in links))),
+            ("lnk_oor", float(sum(lk["out_of_range"] for lk in links))),
         ]
 
     def log_stats(self, t: float) -> None:

@@ -19,6 +19,8 @@ NAMED_VALUE_FLOAT           10     formation state: ``u_c``, ``x_along``, ``xi``
 MISSION_CURRENT             1      current waypoint (also sent on every change)
 NAMED_VALUE_FLOAT (link)    1      ``lnk_sent``, ``lnk_rx``, ``lnk_lost``, ``lnk_late``,
                                    ``lnk_age`` (oldest newest-sample age), ``lnk_nbrs``
+                                   and by cause ``lnk_snr``, ``lnk_col``, ``lnk_hd``,
+                                   ``lnk_oor`` (autopilot.formation)
 ==========================  =====  =================================================
 
 ``HEARTBEAT`` and ``SYS_STATUS`` go out at 1 Hz of wall time: they tell a GCS the link is

@@ -44,6 +44,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from comms.acoustic.link import AcousticReceivingLink, medium_for
+from comms.acoustic.mac import AlohaSchedule, airtime_of, check_tdma
 from comms.config import LinkConfig
 from comms.link_model import BroadcastSchedule, Delivery, LinkStats, ReceivingLink
 from comms.payload import Payload, decode, encode
@@ -116,8 +118,15 @@ class FormationChannel:
                  neighbour_ids: Iterable[int], bus: Bus, *, late_tolerance: float = 0.0) -> None:
         self.own_id = own_id
         self._bus = bus
-        self._schedule = BroadcastSchedule.for_fleet(config.period, own_id, list(fleet_ids))
-        self._links = {i: ReceivingLink(config, i, own_id)
+        check_tdma(config, len(set(fleet_ids) | {own_id}))
+        self._schedule = (AlohaSchedule(config.period, config.seed, own_id, airtime_of(config))
+                          if config.mac == "aloha" else
+                          BroadcastSchedule.for_fleet(config.period, own_id, list(fleet_ids)))
+        # The acoustic model's medium: own frames (half-duplex) and every frame heard.
+        self._medium = medium_for(config)
+        medium = self._medium
+        self._links = {i: ReceivingLink(config, i, own_id) if medium is None
+                       else AcousticReceivingLink(config, i, own_id, medium)
                        for i in sorted(set(neighbour_ids) - {own_id})}
         self._bad = dict.fromkeys(self._links, 0)
         self._future = dict.fromkeys(self._links, 0)
@@ -150,6 +159,8 @@ class FormationChannel:
             self.unsent += 1
             return False
         self._bus.publish(data)
+        if self._medium is not None:
+            self._medium.transmitted(round(t_sim * 1000.0) / 1000.0)  # the time neighbours see
         self._seq += 1
         self.sent += 1
         return True
@@ -176,7 +187,10 @@ class FormationChannel:
         heap = self._heap
         while heap and heap[0][0] <= t_sim + _T_MS_SLACK:
             _due, _n, sender, payload, delivery = heapq.heappop(heap)
-            late = self._links[sender].handed_over(t_sim, delivery, self._late_tolerance)
+            link = self._links[sender]
+            if not link.survives(delivery):  # acoustic: half-duplex, collision, SNR
+                continue
+            late = link.handed_over(t_sim, delivery, self._late_tolerance)
             out.append(Sample(sender, payload.seq, payload.t, payload.xi, delivery.due, late))
         return out
 

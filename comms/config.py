@@ -20,6 +20,18 @@ Keys (defaults in brackets):
   with probability loss_good in the good state and loss_bad in the bad state (Gilbert 1960,
   Elliott 1963). All probabilities in [0, 1]. Mean loss pi_b loss_bad + pi_g loss_good with
   pi_b = p_gb / (p_gb + p_bg); with loss_bad = 1, loss_good = 0 the mean burst is 1/p_bg packets.
+  ``{model: acoustic, ...}`` computes each packet's loss from the physics of the channel (range,
+  frequency, noise, fading; see :class:`AcousticConfig` for its keys and defaults and
+  :mod:`comms.acoustic`): it also sets the latency (range / sound speed + the frame's airtime),
+  so ``latency`` and ``airtime`` must be left out, and it makes the modems half-duplex and frames
+  that overlap at a receiver collide.
+- ``mac`` [tdma]: how the vehicles share the channel: ``tdma`` (each vehicle broadcasts once per
+  period in its own slot; with the acoustic model the slot, period / number of vehicles, must hold
+  a frame's airtime + the largest propagation delay (max_range / sound speed) + ``guard``,
+  checked when the scenario is loaded) or ``aloha`` (each vehicle broadcasts once per period at a
+  uniformly random time inside it, drawn from the seed: frames collide; comms.acoustic.mac).
+- ``guard`` [0.02]: seconds >= 0 of TDMA guard time per slot (it must cover the control step,
+  since a slot fires at the first step at or after its time).
 - ``seed`` [1]: integer >= 0; with the sender and receiver ids it seeds each receiving link, so a
   run is reproducible and the links are independent.
 - ``timeout`` [max(5 period, 2.0)]: seconds of silence (no sample received) after which a
@@ -40,7 +52,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-LossModelName = Literal["none", "bernoulli", "gilbert-elliott"]
+from comms.acoustic.physics import mackenzie_sound_speed
+
+LossModelName = Literal["none", "bernoulli", "gilbert-elliott", "acoustic"]
+MacName = Literal["tdma", "aloha"]
+MACS = ("tdma", "aloha")
+FADINGS = ("none", "rayleigh")
+NOMINAL_SOUND_SPEED = 1500.0
+"""m/s (Urick 1983: 1450 to 1550 m/s over the ocean; the usual nominal value for modem ranging)."""
 
 RANGE_LATENCY = "range"
 
@@ -59,6 +78,62 @@ class ConfigError(ValueError):
 
 
 @dataclass(frozen=True)
+class SoundSpeed:
+    """``sound_speed``: a number (m/s), or ``{temperature, salinity, depth}`` (deg C, ppt, m) for
+    Mackenzie's (1981) equation; ``speed`` is the resolved m/s."""
+
+    speed: float = NOMINAL_SOUND_SPEED
+    temperature: float | None = None
+    salinity: float | None = None
+    depth: float | None = None
+
+    def as_value(self) -> float | dict[str, float]:
+        if self.temperature is None:
+            return self.speed
+        return {"temperature": self.temperature, "salinity": self.salinity,
+                "depth": self.depth}
+
+
+@dataclass(frozen=True)
+class AcousticConfig:
+    """The acoustic model's keys in ``comms.loss`` (defaults: a 25 kHz mid-range modem).
+
+    frequency_khz [25]: carrier f, kHz; source_level_db [160]: SL, dB re 1 uPa at 1 m;
+    bandwidth_khz [5]: receiver band B, kHz; bitrate [1000]: R, bit/s; frame_bits [256]: bits on
+    the air per broadcast (the 24-byte payload plus 64 bits of modem framing); preamble [0]:
+    s added to each frame's airtime (synchronisation); spreading [1.5]: k; shipping [0.5]: s in
+    [0, 1]; wind [5]: m/s; fading [none]: ``none`` (AWGN) or ``rayleigh``; sound_speed [1500]:
+    m/s or {temperature, salinity [35], depth [0]} (Mackenzie 1981); capture_db [null]: with a
+    number, of two overlapping frames the one received that many dB above every other survives
+    (capture); null: every overlapping frame is lost.
+    """
+
+    frequency_khz: float = 25.0
+    source_level_db: float = 160.0
+    bandwidth_khz: float = 5.0
+    bitrate: float = 1000.0
+    frame_bits: int = 256
+    preamble: float = 0.0
+    spreading: float = 1.5
+    shipping: float = 0.5
+    wind: float = 5.0
+    fading: str = "none"
+    sound_speed: SoundSpeed = field(default_factory=SoundSpeed)
+    capture_db: float | None = None
+
+    @property
+    def sound_speed_m_s(self) -> float:
+        return self.sound_speed.speed
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"model": "acoustic"}
+        out.update((name, getattr(self, name)) for name in _ACOUSTIC_NUMBERS)
+        out.update(fading=self.fading, sound_speed=self.sound_speed.as_value(),
+                   capture_db=self.capture_db)
+        return out
+
+
+@dataclass(frozen=True)
 class LossConfig:
     """Packet-loss model of a receiving link (the ``comms.loss`` mapping)."""
 
@@ -68,6 +143,7 @@ class LossConfig:
     p_bg: float = 1.0  # gilbert-elliott: bad -> good per packet
     loss_good: float = 0.0
     loss_bad: float = 1.0
+    acoustic: AcousticConfig | None = None  # model acoustic
 
     def mean_loss(self) -> float:
         """Long-run fraction of packets lost (stationary distribution of the chain)."""
@@ -75,6 +151,8 @@ class LossConfig:
             return 0.0
         if self.model == "bernoulli":
             return self.p
+        if self.model == "acoustic":
+            return math.nan  # a function of range: comms.acoustic.physics.LinkBudget
         pi_b = self.stationary_bad()
         return pi_b * self.loss_bad + (1.0 - pi_b) * self.loss_good
 
@@ -88,6 +166,8 @@ class LossConfig:
             return {"model": "none"}
         if self.model == "bernoulli":
             return {"model": "bernoulli", "p": self.p}
+        if self.acoustic is not None:
+            return self.acoustic.as_dict()
         return {
             "model": "gilbert-elliott",
             "p_gb": self.p_gb,
@@ -109,6 +189,8 @@ class LinkConfig:
     seed: int = 1
     timeout: float = 2.0
     blackout: tuple[tuple[float, float], ...] = ()
+    mac: MacName = "tdma"
+    guard: float = 0.02
 
     @property
     def range_latency(self) -> bool:
@@ -125,6 +207,8 @@ class LinkConfig:
             "seed": self.seed,
             "timeout": self.timeout,
         }
+        if self.loss.model == "acoustic" or self.mac != "tdma":
+            out.update(mac=self.mac, guard=self.guard)
         if self.blackout:
             out["blackout"] = [list(w) for w in self.blackout]
         return out
@@ -188,11 +272,17 @@ _LOSS_KEYS: dict[str, tuple[str, ...]] = {
     "none": ("model",),
     "bernoulli": ("model", "p"),
     "gilbert-elliott": ("model", "p_gb", "p_bg", "loss_good", "loss_bad"),
+    "acoustic": ("model", "frequency_khz", "source_level_db", "bandwidth_khz", "bitrate",
+                 "frame_bits", "preamble", "spreading", "shipping", "wind", "fading",
+                 "sound_speed", "capture_db"),
 }
+_ACOUSTIC_NUMBERS = ("frequency_khz", "source_level_db", "bandwidth_khz", "bitrate",
+                     "frame_bits", "preamble", "spreading", "shipping", "wind")
 _LOSS_REQUIRED: dict[str, tuple[str, ...]] = {
     "none": (),
     "bernoulli": ("p",),
     "gilbert-elliott": ("p_gb", "p_bg"),
+    "acoustic": (),
 }
 
 
@@ -215,10 +305,60 @@ def parse_loss(section: Any, prefix: str = "comms.loss") -> LossConfig:
         values = {name: _probability(section, name, f"{prefix}.{name}", getattr(LossConfig, name))
                   for name in _LOSS_KEYS[model][1:]}
         return LossConfig(model="gilbert-elliott", **values)
+    if model == "acoustic":
+        return LossConfig(model="acoustic", acoustic=parse_acoustic(section, prefix))
     return LossConfig()
 
 
-_COMMS_KEYS = ("period", "latency", "airtime", "max_range", "loss", "seed", "timeout", "blackout")
+def parse_sound_speed(value: Any, key: str) -> SoundSpeed:
+    """``sound_speed``: m/s in [1400, 1600], or {temperature, salinity [35], depth [0]}."""
+    if isinstance(value, Mapping):
+        section = _mapping(value, key)
+        _reject_unknown(section, ("temperature", "salinity", "depth"), key)
+        if "temperature" not in section:
+            raise ConfigError(f"{key}.temperature", "required (deg C) for Mackenzie's equation")
+        t = _number(section, "temperature", f"{key}.temperature", 0.0)
+        s = _number(section, "salinity", f"{key}.salinity", 35.0)
+        d = _non_negative(section, "depth", f"{key}.depth", 0.0)
+        if not (-2.0 <= t <= 40.0 and 0.0 <= s <= 45.0 and d <= 12000.0):
+            raise ConfigError(key, "outside sea water (temperature -2..40 C, salinity 0..45 ppt,"
+                              f" depth 0..12000 m): {t:g}, {s:g}, {d:g}")
+        return SoundSpeed(mackenzie_sound_speed(t, s, d), t, s, d)
+    c = _number({"c": value}, "c", key, NOMINAL_SOUND_SPEED)
+    if not 1400.0 <= c <= 1600.0:
+        raise ConfigError(key, f"must be in [1400, 1600] m/s (sea water), got {c:g}")
+    return SoundSpeed(c)
+
+
+def parse_acoustic(section: Mapping[str, Any], prefix: str) -> AcousticConfig:
+    """The keys of ``{model: acoustic, ...}`` (see :class:`AcousticConfig`)."""
+    d = AcousticConfig()
+    values: dict[str, Any] = {}
+    for name in ("frequency_khz", "bandwidth_khz", "bitrate", "spreading"):
+        values[name] = _positive(section, name, f"{prefix}.{name}", getattr(d, name))
+    values["source_level_db"] = _number(section, "source_level_db",
+                                        f"{prefix}.source_level_db", d.source_level_db)
+    bits = section.get("frame_bits", d.frame_bits)
+    if isinstance(bits, bool) or not isinstance(bits, int) or bits < 1:
+        raise ConfigError(f"{prefix}.frame_bits", f"must be an integer >= 1, got {bits!r}")
+    values["frame_bits"] = bits
+    values["preamble"] = _non_negative(section, "preamble", f"{prefix}.preamble", d.preamble)
+    values["shipping"] = _probability(section, "shipping", f"{prefix}.shipping", d.shipping)
+    values["wind"] = _non_negative(section, "wind", f"{prefix}.wind", d.wind)
+    fading = section.get("fading", d.fading)
+    if fading not in FADINGS:
+        raise ConfigError(f"{prefix}.fading", f"must be one of {', '.join(FADINGS)}, "
+                          f"got {fading!r}")
+    values["fading"] = fading
+    values["sound_speed"] = parse_sound_speed(section.get("sound_speed", NOMINAL_SOUND_SPEED),
+                                              f"{prefix}.sound_speed")
+    if section.get("capture_db") is not None:
+        values["capture_db"] = _non_negative(section, "capture_db", f"{prefix}.capture_db", 0.0)
+    return AcousticConfig(**values)
+
+
+_COMMS_KEYS = ("period", "latency", "airtime", "max_range", "loss", "seed", "timeout", "blackout",
+               "mac", "guard")
 
 
 def parse_blackout(value: Any, key: str) -> tuple[tuple[float, float], ...]:
@@ -254,6 +394,12 @@ def parse_comms(section: Mapping[str, Any] | None, prefix: str = "comms") -> Lin
     _reject_unknown(section, _COMMS_KEYS, prefix)
 
     period = _positive(section, "period", f"{prefix}.period", 0.1)
+    loss = parse_loss(section.get("loss"), f"{prefix}.loss")
+    if loss.model == "acoustic":
+        for name in ("latency", "airtime"):
+            if section.get(name, 0) not in (0, RANGE_LATENCY):
+                raise ConfigError(f"{prefix}.{name}", "the acoustic loss model computes the "
+                                  "latency (range / sound speed + airtime): leave it out")
 
     latency_value = section.get("latency", 0.0)
     latency: float | Literal["range"]
@@ -274,8 +420,6 @@ def parse_comms(section: Mapping[str, Any] | None, prefix: str = "comms") -> Lin
     if section.get("max_range") is not None:
         max_range = _positive(section, "max_range", f"{prefix}.max_range", 0.0)
 
-    loss = parse_loss(section.get("loss"), f"{prefix}.loss")
-
     seed = section.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"{prefix}.seed", f"must be an integer >= 0, got {seed!r}")
@@ -291,5 +435,13 @@ def parse_comms(section: Mapping[str, Any] | None, prefix: str = "comms") -> Lin
 
     blackout = parse_blackout(section.get("blackout"), f"{prefix}.blackout")
 
+    mac = section.get("mac", "tdma")
+    if mac not in MACS:
+        raise ConfigError(f"{prefix}.mac", f"must be one of {', '.join(MACS)}, got {mac!r}")
+    guard = _non_negative(section, "guard", f"{prefix}.guard", 0.02)
+    if loss.model == "acoustic":
+        latency, airtime = RANGE_LATENCY, 0.0
+
     return LinkConfig(period=period, latency=latency, airtime=airtime, max_range=max_range,
-                      loss=loss, seed=seed, timeout=timeout, blackout=blackout)
+                      loss=loss, seed=seed, timeout=timeout, blackout=blackout, mac=mac,
+                      guard=guard)

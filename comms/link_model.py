@@ -50,13 +50,16 @@ class Delivery:
 class LinkStats:
     """Counters of one receiving link. delivered: handed over to the receiver; late: of those,
     handed over after due + tolerance; newest_age: simulated s since the newest handed-over sample
-    was sent (None before the first)."""
+    was sent (None before the first); collision, half_duplex: lost at the receiver's medium
+    (acoustic model, comms.acoustic.mac; with it ``lost`` counts the SNR's packet errors)."""
 
     delivered: int
     lost: int
     out_of_range: int
     late: int
     newest_age: float | None
+    collision: int = 0
+    half_duplex: int = 0
 
     def as_dict(self) -> dict[str, int | float | None]:
         return asdict(self)
@@ -117,6 +120,11 @@ class ReceivingLink:
         else:
             latency = self._fixed_latency
         return Delivery(t_sent, t_sent + latency, distance)
+
+    def survives(self, delivery: Delivery) -> bool:
+        """Whether a packet that is due reaches the receiver (the acoustic link's medium may
+        still lose it: comms.acoustic.link); always here."""
+        return True
 
     def handed_over(self, t_now: float, delivery: Delivery, tolerance: float) -> bool:
         """Record that the receiver got the packet at t_now; True if it was late."""

@@ -38,6 +38,7 @@ from comms.config import ConfigError
 from gcs_tools.analysis import (
     CROSS_TRACK_SETTLED,
     FORMATION_SETTLED,
+    LINK_CAUSES,
     LINK_VALUES,
     RunLog,
     along_speed,
@@ -132,6 +133,8 @@ def _link_summary(run: RunLog) -> dict[str, Any]:
         "late": _num(totals.get("lnk_late", math.nan), 0),
         "loss_ratio": _num(ratio),
         "max_newest_sample_age_s": _num(max(ages), 3) if ages else None,
+        "lost_by_cause": {cause: _num(totals.get(name, math.nan), 0)
+                          for cause, name in LINK_CAUSES.items()},
     }
 
 

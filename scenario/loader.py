@@ -36,6 +36,7 @@ from typing import Any
 
 import yaml
 
+from comms.acoustic.mac import check_tdma
 from comms.config import ConfigError, LinkConfig, parse_comms
 from geometry.geodesy import Origin
 from geometry.path import segment_problem
@@ -311,6 +312,7 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     except ValueError as e:
         raise ConfigError("speed", str(e)) from None
     comms = parse_comms(top.get("comms"), "comms")
+    check_tdma(comms, len(ids))  # acoustic TDMA slots must hold a frame + its delay
     ocean = C.section(top, "ocean", "ocean", ("current",))
     current = C.point(ocean["current"], "ocean.current") if "current" in ocean else (0.0, 0.0, 0.0)
     return Scenario(
@@ -376,4 +378,6 @@ def load_fleet(path: str | Path) -> tuple[LinkConfig, tuple[int, ...]]:
     only ``vehicles`` and ``comms`` describes a fleet's links). What an autopilot reads."""
     top = C.mapping(_read(Path(path)), "scenario", TOP_KEYS, prefix="")
     vehicles = _parse_vehicles(top) if "vehicles" in top else ()
-    return parse_comms(top.get("comms"), "comms"), tuple(v.id for v in vehicles)
+    comms = parse_comms(top.get("comms"), "comms")
+    check_tdma(comms, len(vehicles))
+    return comms, tuple(v.id for v in vehicles)
