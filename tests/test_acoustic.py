@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from comms.acoustic.mac import (
     AlohaSchedule,
@@ -332,3 +333,22 @@ def test_collided_frames_still_interfere_and_capture_saves_the_stronger():
     links = channels[1].stats(500.0).as_dict()["links"]
     assert links[2]["collision"] == 0 and links[2]["half_duplex"] > 0
     assert links[3]["collision"] > 0.2 * (links[3]["delivered"] + links[3]["collision"])
+
+
+def test_scenario_load_checks_the_tdma_slots_and_the_channel_too():
+    from plant_sim.scenario import load_scenario, parse_scenario
+    from tests.e2e import SCENARIOS
+
+    sc = load_scenario(SCENARIOS / "acoustic-physics.yaml")
+    assert sc.comms.loss.acoustic.sound_speed_m_s == pytest.approx(
+        mackenzie_sound_speed(10.0, 35.0, 50.0))
+    data = yaml.safe_load((SCENARIOS / "acoustic-physics.yaml").read_text())
+    data["comms"]["period"] = 3.0  # 1 s slots < 0.256 + 1.0 (1500 m) + 0.02
+    with pytest.raises(ConfigError, match="TDMA slot 1 s") as e:
+        parse_scenario(data, "short.yaml")
+    assert e.value.key == "comms.period"
+    data["comms"]["mac"] = "aloha"
+    assert parse_scenario(data, "aloha.yaml").comms.mac == "aloha"
+    cfg = parse_comms(data["comms"] | {"mac": "tdma"})
+    with pytest.raises(ConfigError, match="TDMA slot"):
+        FormationChannel(cfg, 1, [1, 2, 3], [2, 3], MemoryNetwork().bus(1, [2, 3]))
