@@ -30,6 +30,8 @@ Keys (defaults in brackets):
   a frame's airtime + the largest propagation delay (max_range / sound speed) + ``guard``,
   checked when the scenario is loaded) or ``aloha`` (each vehicle broadcasts once per period at a
   uniformly random time inside it, drawn from the seed: frames collide; comms.acoustic.mac).
+  Collisions and half-duplex are modelled with the acoustic loss model only (the other models
+  have no frames: with them ``aloha`` only changes when the vehicles broadcast).
 - ``guard`` [0.02]: seconds >= 0 of TDMA guard time per slot (it must cover the control step,
   since a slot fires at the first step at or after its time).
 - ``seed`` [1]: integer >= 0; with the sender and receiver ids it seeds each receiving link, so a

@@ -41,9 +41,9 @@ class AcousticReceivingLink(ReceivingLink):
         self._reach = effective_max_range(config)
         self._c = acoustic.sound_speed_m_s
         self._t_air = airtime_s(acoustic)
-        # Packets in flight, by id of their Delivery (alive in the channel's heap): frame, lost
-        # to the SNR draw.
-        self._frames: dict[int, tuple[Frame, bool]] = {}
+        # Packets in flight by send time (the channel may re-time their Delivery; a replay
+        # shares a send time, hence the lists): frame, lost to the SNR draw.
+        self._frames: dict[float, list[tuple[Frame, bool]]] = {}
         self.collision = 0
         self.half_duplex = 0
 
@@ -61,11 +61,14 @@ class AcousticReceivingLink(ReceivingLink):
                                             self._acoustic.spreading))
         self._medium.heard(frame)
         snr_lost = u < LinkBudget.at(self._acoustic, distance).per
-        self._frames[id(delivery)] = (frame, snr_lost)
+        self._frames.setdefault(t_sent, []).append((frame, snr_lost))
         return delivery
 
     def survives(self, delivery: Delivery) -> bool:
-        frame, snr_lost = self._frames.pop(id(delivery))
+        waiting = self._frames[delivery.t_sent]
+        frame, snr_lost = waiting.pop(0)
+        if not waiting:
+            del self._frames[delivery.t_sent]
         cause = self._medium.fate(frame)
         if cause == "half_duplex":
             self.half_duplex += 1

@@ -50,7 +50,9 @@ at the first step at or after their time: exact sums). With TDMA slots sized by
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +93,45 @@ class AlohaSchedule:
             self._next = self._m * self.period + self._rng.random() * self._spread
             if self._next > t_sim + _SLOT_EPS:
                 return True
+
+
+class AlohaTimes:
+    """When every vehicle of a fleet broadcasts under ALOHA, on a control-step grid: each
+    sender's :class:`AlohaSchedule` replayed from the same seed (the draws are the scenario's,
+    so a receiver knows them as it knows the TDMA slots). The interface of
+    comms.arrivals.ExpectedBroadcasts: :meth:`next_after` and :meth:`first_from`."""
+
+    SLACK = 5e-4  # s: sample times travel in whole milliseconds
+
+    def __init__(self, period: float, seed: int, fleet_ids: Iterable[int], step: float,
+                 airtime: float = 0.0) -> None:
+        self.period = period
+        self.step = step
+        self._draws = {i: AlohaSchedule(period, seed, i, airtime) for i in sorted(set(fleet_ids))}
+        self._times: dict[int, list[float]] = {i: [] for i in self._draws}
+
+    def _on_grid(self, t: float) -> float:
+        if self.step <= 0.0:
+            return t
+        return math.ceil((t - _SLOT_EPS) / self.step) * self.step
+
+    def _until(self, sender: int, t: float) -> list[float]:
+        """The sender's broadcast times, extended past t."""
+        times, schedule = self._times[sender], self._draws[sender]
+        while not times or times[-1] <= t:
+            times.append(self._on_grid(schedule.next_time()))
+            schedule.due(times[-1])  # consume this draw: the next one is the next period's
+        return times
+
+    def next_after(self, sender: int, heard: float) -> float:
+        """Time of ``sender``'s first broadcast after the one sent at ``heard``."""
+        times = self._until(sender, heard + self.SLACK)
+        return times[bisect.bisect_right(times, heard + self.SLACK)]
+
+    def first_from(self, sender: int, start: float) -> float:
+        """Time of ``sender``'s first broadcast at or after ``start`` (a control step)."""
+        times = self._until(sender, start)
+        return times[bisect.bisect_left(times, start - self.SLACK)]
 
 
 def _grid_phase_pmf(period: float, spread: float, step: float) -> dict[float, float]:
