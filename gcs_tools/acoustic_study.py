@@ -9,9 +9,10 @@ along the path by the same, minus the paper's offsets, so every run starts with 
 along-track errors xi_j(0) = -D_xj of the paper and only the spacing changes), and
 ``python -m gcs_tools.sweep`` runs it with ``--set comms.mac=tdma,aloha`` (and ``--seeds``).
 ``DIR/study.csv`` gathers every run: scale, the largest inter-vehicle range of the formation
-(m), mac, seed, formation_error_m (the sweep's: largest along-track spread over the last window),
-delivery_ratio (1 - the run's loss_ratio: every cause but blackout), and the plot shows both
-against the range, one line per MAC (median over seeds).
+(m), mac, seed, formation_error_m and formation_speed_m_s (the sweep's: largest along-track
+spread and mean speed over the last window), delivery_ratio (received over decided, every cause
+but blackout, summed over the receivers) and the losses by cause (snr, col, hd, oor); the plot
+shows error and delivery ratio against the range, one line per MAC (median over seeds).
 """
 
 # ruff: noqa: E402 - the imports follow the sys.path fix for running as a script
@@ -70,17 +71,42 @@ def run_scale(base: dict[str, Any], scale: float, out: Path, args: argparse.Name
         cmd += ["--seeds", str(args.seeds)]
     if args.duration:
         cmd += ["--duration", f"{args.duration:g}"]
-    subprocess.run(cmd, cwd=REPO_ROOT, check=True, timeout=4 * 3600)
+    if not args.collect:
+        subprocess.run(cmd, cwd=REPO_ROOT, check=True, timeout=4 * 3600)
     rows = []
     with (folder / "sweep.csv").open() as f:
         for row in csv.DictReader(f):
-            loss = _float(row.get("loss_ratio"))
+            link = link_counts(folder / "runs" / row["run"])
+            decided = link["lnk_rx"] + link["lnk_lost"]
             rows.append({"scale": scale, "max_range_m": round(max_range(sc), 1),
                          "mac": row["comms.mac"], "seed": row.get("seed", ""),
                          "status": row.get("exit_status", ""),
                          "formation_error_m": _float(row.get("formation_error_m")),
-                         "delivery_ratio": 1.0 - loss if math.isfinite(loss) else math.nan})
+                         "formation_speed_m_s": _float(row.get("formation_speed_m_s")),
+                         "delivery_ratio": link["lnk_rx"] / decided if decided else math.nan,
+                         **{name: link[f"lnk_{name}"] for name in CAUSES}})
     return rows
+
+
+CAUSES = ("snr", "col", "hd", "oor")
+
+
+def link_counts(run_dir: Path) -> dict[str, float]:
+    """Every vehicle's last link counters summed (from the run's tlog: the sweep's runs have
+    no report)."""
+    import numpy as np
+
+    from gcs_tools.analysis import load_tracks
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario(run_dir / "scenario.yaml")
+    total = dict.fromkeys(("lnk_rx", "lnk_lost", *(f"lnk_{c}" for c in CAUSES)), 0.0)
+    for track in load_tracks(str(run_dir / "telemetry.tlog"), sc).values():
+        for name in total:
+            values = track.link.get(name)
+            if values is not None and np.isfinite(values).any():
+                total[name] += float(values[np.isfinite(values)][-1])
+    return total
 
 
 def _float(text: str | None) -> float:
@@ -133,6 +159,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--duration", type=float, help="override the scenario's duration, s")
     ap.add_argument("--out", type=Path, required=True, help="output folder")
     ap.add_argument("--plot", type=Path, help="PNG to write [DIR/acoustic-study.png]")
+    ap.add_argument("--collect", action="store_true",
+                    help="do not run: gather the runs already in DIR and plot them")
     args = ap.parse_args(argv)
     try:
         args.scale_list = [float(s) for s in args.scales.split(",") if s.strip()]
