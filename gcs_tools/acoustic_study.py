@@ -15,26 +15,21 @@ but blackout, summed over the receivers) and the losses by cause (snr, col, hd, 
 shows error and delivery ratio against the range, one line per MAC (median over seeds).
 """
 
-# ruff: noqa: E402 - the imports follow the sys.path fix for running as a script
-
 from __future__ import annotations
-
-import sys
-from pathlib import Path
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
-if __package__ in (None, ""):
-    sys.path.insert(0, str(REPO_ROOT))
 
 import argparse
 import csv
 import itertools
 import math
 import subprocess
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import yaml
+
+from gcs_tools.launch import REPO_ROOT
 
 CONVERGED_M = 1.0
 """m: a run whose along-track spread stays under this over the last window converged."""
@@ -97,7 +92,7 @@ def link_counts(run_dir: Path) -> dict[str, float]:
     import numpy as np
 
     from gcs_tools.analysis import load_tracks
-    from plant_sim.scenario import load_scenario
+    from scenario.loader import load_scenario
 
     sc = load_scenario(run_dir / "scenario.yaml")
     total = dict.fromkeys(("lnk_rx", "lnk_lost", *(f"lnk_{c}" for c in CAUSES)), 0.0)

@@ -336,8 +336,8 @@ def test_collided_frames_still_interfere_and_capture_saves_the_stronger():
 
 
 def test_scenario_load_checks_the_tdma_slots_and_the_channel_too():
-    from plant_sim.scenario import load_scenario, parse_scenario
-    from tests.e2e import SCENARIOS
+    from scenario.loader import load_scenario, parse_scenario
+    from tests.helpers.e2e import SCENARIOS
 
     sc = load_scenario(SCENARIOS / "acoustic-physics.yaml")
     assert sc.comms.loss.acoustic.sound_speed_m_s == pytest.approx(

@@ -13,7 +13,7 @@ import math
 from comms.acoustic.mac import aloha_loss_rates
 from comms.acoustic.physics import LinkBudget, airtime_s
 from comms.config import parse_comms
-from tests.e2e import run_mission
+from tests.helpers.e2e import run_mission
 
 D = 1400.0  # m, PER 0.56 at SL 130 dB (AWGN)
 SIGMAS = 4.0
