@@ -129,7 +129,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
                    for x in ranges]
             ax.plot(ranges, med, style, label=mac.upper(), color="C0" if mac == "tdma" else "C1")
     ax_err.axhline(CONVERGED_M, color="grey", lw=0.8, ls=":")
-    ax_err.set_yscale("symlog", linthresh=0.1)
+    ax_err.set_yscale("symlog", linthresh=0.01)
+    ax_err.set_ylim(0.0, 50.0)
     ax_err.set_ylabel("along-track spread, last window (m)")
     ax_rx.set_ylabel("delivery ratio")
     ax_rx.set_ylim(-0.02, 1.02)
