@@ -17,7 +17,7 @@ import sys
 import time
 
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
-from autopilot.formation import Formation, load_link_config
+from autopilot.formation import LINK_WAIT, Formation, load_link_config
 from autopilot.gcs_link import GcsLink
 from autopilot.mission_store import MissionServer
 from autopilot.params import ParamStore
@@ -79,6 +79,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="connect to a Zenoh router instead (client mode, for several hosts)")
     ap.add_argument("--no-zenoh", action="store_true",
                     help="run without the inter-vehicle link (u_c = u_d)")
+    ap.add_argument("--link-wait", type=float, default=LINK_WAIT, metavar="S",
+                    help="lockstep: wall seconds a control step waits for a neighbour's sample "
+                    "that is due at that step (deterministic delivery, see README), before it "
+                    f"goes on without it and logs that the run may differ (default {LINK_WAIT:g}); "
+                    "0 = never wait (real-time runs: mission.py --realtime passes it)")
     ap.add_argument("--nominal", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a coefficient of the autopilot's nominal design model, e.g. "
                     "X_uu=-2.0 (repeatable; the plant is not affected, so this configures a "
@@ -113,6 +118,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             args.key = load_signing_key(args.signing_key)
         except (OSError, ValueError) as e:
             ap.error(f"--signing-key: {e}")
+    if not (math.isfinite(args.link_wait) and args.link_wait >= 0):
+        ap.error(f"--link-wait must be a finite number >= 0, got {args.link_wait:g}")
     if not args.plant_timeout > 0:
         ap.error(f"--plant-timeout must be > 0, got {args.plant_timeout}")
     try:  # a bad file is one clear message before anything is started

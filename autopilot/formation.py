@@ -8,6 +8,12 @@ timeout), compute (u_c, u_c_dot) by (3.51), and broadcast this vehicle's xi = x 
 its TDMA slot. The linkage weights gamma_ji come from the ``FORM_G_<i>`` parameters; the
 bus subscribes to exactly the neighbours they name.
 
+Deterministic delivery: before a step uses the channel's samples, it waits until the
+channel holds every neighbour broadcast that can be due at that step (comms.arrivals), at most
+``link_wait`` wall s (``autopilot --link-wait``; 0 = never wait, for real-time runs). A neighbour
+whose Zenoh session closes, or that stays silent that long, is given up on (logged and reported
+in STATUSTEXT: the run may differ from another with the same seed) until its next packet.
+
 Without a bus (``--no-zenoh``) or without neighbours, u_c = u_d: each vehicle keeps its
 line at the formation speed.
 
@@ -32,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -45,6 +52,11 @@ from scenario.loader import load_fleet
 
 Notify = Callable[[str], None]
 ROW_QUERY_TIMEOUT = 0.5  # wall s to collect the linkage rows when arming (ms on loopback)
+LINK_WAIT = 1.0
+"""wall s a step waits for a neighbour's owed broadcast (comms.arrivals) before it gives up on
+that neighbour: well under the plant's 2 s after which it drops a silent vehicle."""
+_FIRST_PAUSE = 20e-6  # wall s: the wait polls the bus, pausing 20 us, 40 us, ... up to 1 ms
+_MAX_PAUSE = 1e-3
 
 
 def load_link_config(path: str | None, sysid: int) -> tuple[LinkConfig, list[int]]:
@@ -65,7 +77,7 @@ class Formation:
 
     def __init__(self, sysid: int, config: LinkConfig, fleet_ids: list[int],
                  bus: NeighbourBus | None, control_period: float, log: logging.Logger,
-                 fleet_known: bool = False) -> None:
+                 fleet_known: bool = False, link_wait: float = LINK_WAIT) -> None:
         self.sysid = sysid
         self.fleet_ids = list(fleet_ids)
         self.fleet_known = fleet_known  # fleet_ids are the scenario's vehicles, not 1..32
@@ -75,7 +87,7 @@ class Formation:
         self.notify: Notify = log.info
         self.channel = (
             FormationChannel(config, sysid, fleet_ids, [i for i in fleet_ids if i != sysid], bus,
-                             late_tolerance=control_period)
+                             step=control_period)
             if bus is not None else None
         )
         self.estimator = NeighbourEstimator({}, config.timeout)
@@ -83,6 +95,8 @@ class Formation:
         self.u_d = 0.0
         self.a = 1.0
         self.error = 0.0  # max |xi_j - xi_i_hat| over the live neighbours, m
+        self.link_wait = link_wait
+        self.gave_up = 0  # times a step went on without a neighbour's owed broadcast
         self._outgoing: tuple[float, float, tuple[float, float, float]] | None = None
 
     @classmethod
@@ -91,13 +105,14 @@ class Formation:
              control_period: float = 0.01) -> Iterator[Formation]:
         config, ids = load_link_config(args.comms, args.sysid)
         known = args.comms is not None
+        wait = getattr(args, "link_wait", LINK_WAIT)
         if args.no_zenoh:
-            yield cls(args.sysid, config, ids, None, control_period, log, known)
+            yield cls(args.sysid, config, ids, None, control_period, log, known, wait)
             return
         bus = FormationBus(args.fleet, args.sysid, [], listen=args.zenoh_listen,
                            connect=args.zenoh_connect, router=args.zenoh_router)
         with bus:
-            yield cls(args.sysid, config, ids, bus, control_period, log, known)
+            yield cls(args.sysid, config, ids, bus, control_period, log, known, wait)
 
     def configure(self, gamma: dict[int, float], u_d: float, a: float) -> None:
         """Apply the current FORM_G_<i>, FORM_UD, FORM_A parameters."""
@@ -129,7 +144,7 @@ class Formation:
         """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
         slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
         and the plant waits for the command only."""
-        samples = self.channel.poll(t, pos) if self.channel is not None else []
+        samples = self._receive(t, pos) if self.channel is not None else []
         for ev in self.estimator.update(t, samples):
             if ev.kind == "timeout":
                 self.notify(f"Neighbour {ev.sender} silent {t - ev.last_sample_t:.1f}s: dropped")
@@ -142,6 +157,43 @@ class Formation:
         self.error = err
         self._outgoing = (t, xi, pos)
         return u_c, u_c_dot
+
+    def _receive(self, t: float, pos: tuple[float, float, float]) -> list:
+        """The samples due at t, once every owed broadcast is in (module docstring)."""
+        channel = self.channel
+        assert channel is not None
+        channel.ingest(t)
+        if self.link_wait > 0.0 and self.gamma:
+            owed = channel.owed(t, self.gamma)
+            if owed:
+                self._wait_for(t, owed)
+        return channel.take(t, pos)
+
+    def _wait_for(self, t: float, owed: list[int]) -> None:
+        """Poll the bus until nothing is owed at t; give up on a neighbour whose session
+        closed at once, on the others after ``link_wait`` wall s."""
+        channel = self.channel
+        assert channel is not None
+        deadline = time.monotonic() + self.link_wait
+        pause = _FIRST_PAUSE
+        while owed:
+            for ev in channel.drain_events():
+                if not ev.alive and ev.sender in owed:
+                    self._give_up(t, ev.sender, "its Zenoh session closed")
+            if time.monotonic() >= deadline:
+                for i in channel.owed(t, owed):
+                    self._give_up(t, i, f"no broadcast within {self.link_wait:g} s wall")
+            time.sleep(pause)
+            pause = min(2.0 * pause, _MAX_PAUSE)
+            channel.ingest(t)
+            owed = channel.owed(t, owed)
+
+    def _give_up(self, t: float, sender: int, why: str) -> None:
+        self.channel.give_up(sender)  # type: ignore[union-attr]
+        self.gave_up += 1
+        self.log.warning("t=%.2f: going on without neighbour %d's due sample (%s): this run may "
+                         "differ from another with the same seed", t, sender, why)
+        self.notify(f"Neighbour {sender} sample not in at t={t:.2f} ({why}): run may differ")
 
     def publish(self) -> None:
         """Broadcast the xi of the last :meth:`step` if this vehicle's TDMA slot is due."""

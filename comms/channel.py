@@ -10,13 +10,18 @@ comms.bus.FormationBus in the autopilot, :class:`MemoryNetwork` buses in one pro
 the in-process loop of bench.inprocess). Both also have what the autopilot's formation calls
 besides (:class:`NeighbourBus`).
 
-The link decision is taken when the packet leaves the bus, with the receiver's position of that
-step; the per-link random draws follow the sender's order (Zenoh keeps a publisher's order), so
-losses do not depend on wall-clock timing. A packet can only be handed over on a step after it
-reached the receiver: if the transport is slower than ``latency`` in simulated time (latency 0,
-or lockstep running far faster than real time) it arrives after its due time and is marked late
-when handed over more than ``late_tolerance`` after it (pass the control period, the unavoidable
-quantization of the hand-over time).
+When: a sample sent at t_s over a link of latency L is handed over at the first
+control step at or after max(t_s + L, t_s + step), step being the control period (L = 0: the
+next step). Its fate (lost, out of range, blacked out, its latency) is drawn at a fixed instant
+too, the step at or after t_s + lag (lag = max(L_min, step), comms.arrivals), with the receiver's
+position of that step; every counter moves then. Nothing therefore depends on when the
+transport brought the packet, provided it is in before that step: :meth:`owed` names the
+neighbours whose owed broadcasts (by the TDMA schedule, comms.arrivals) have not arrived yet,
+and the caller waits for them (autopilot.formation, bounded in wall time) or gives up on one
+(:meth:`give_up`: the run may then differ from another; the next packet from it ends that). The
+per-link random draws follow the sender's order (Zenoh keeps a publisher's order). A sample
+handed over at a later step than its due one is counted ``late``: in lockstep only after a
+give-up, in real time when the transport or a skipped step made it miss its step.
 
 Faults and intruders, each dropped and counted per sending link, before the link model
 draws anything:
@@ -40,12 +45,14 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from comms.acoustic.link import AcousticReceivingLink, medium_for
 from comms.acoustic.mac import AlohaSchedule, airtime_of, check_tdma
+from comms.arrivals import SLACK, ExpectedBroadcasts, owed_through
 from comms.config import LinkConfig
 from comms.link_model import BroadcastSchedule, Delivery, LinkStats, ReceivingLink
 from comms.payload import Payload, decode, encode
@@ -57,7 +64,7 @@ SEQ_SLACK = 2
 """broadcasts a sender may be ahead of its time (the TDMA slot fires at the first step at or
 after it, so a jittery step can put two broadcasts closer than one period)."""
 
-_T_MS_SLACK = 5e-4
+_T_MS_SLACK = SLACK
 """s: the sample time travels in whole milliseconds, so a due time computed from it may lie up to
 half a millisecond after the same instant computed by the receiver from its own clock."""
 
@@ -83,7 +90,8 @@ class NeighbourBus(Bus, Protocol):
 @dataclass(frozen=True, slots=True)
 class Sample:
     """A sample handed over to the receiver. t: sample time at the sender (simulated s);
-    due: when the link made it arrive; late: handed over after due + late_tolerance."""
+    due: the step the link made it due at (module docstring); late: handed over at a later
+    step."""
 
     sender: int
     seq: int
@@ -98,7 +106,8 @@ class ChannelStats:
     """sent/unsent: own broadcasts (unsent: skipped for a non-finite value); links: per
     neighbour, the receiving link's counters plus ``bad`` (payloads that did not decode),
     ``future``, ``implausible`` and ``blackout`` (see the module docstring);
-    unknown_sender: packets from ids that are not neighbours; in_flight: packets not yet due."""
+    unknown_sender: packets from ids that are not neighbours; in_flight: packets not yet due
+    (or whose fate is not drawn yet)."""
 
     sent: int
     unsent: int
@@ -115,7 +124,7 @@ class FormationChannel:
     """Formation link of vehicle ``own_id`` (see the module docstring)."""
 
     def __init__(self, config: LinkConfig, own_id: int, fleet_ids: Sequence[int],
-                 neighbour_ids: Iterable[int], bus: Bus, *, late_tolerance: float = 0.0) -> None:
+                 neighbour_ids: Iterable[int], bus: Bus, *, step: float = 0.0) -> None:
         self.own_id = own_id
         self._bus = bus
         check_tdma(config, len(set(fleet_ids) | {own_id}))
@@ -135,7 +144,17 @@ class FormationChannel:
         self._newest: dict[int, tuple[int, int]] = {}  # sender -> (seq, t_ms) newest in time
         self._blackout = tuple(config.blackout)
         self._period_ms = config.period * 1000.0
-        self._late_tolerance = late_tolerance
+        self.step = step
+        min_latency = config.airtime if config.range_latency else float(config.latency)
+        self.lag = max(min_latency, step)  # comms.arrivals
+        # Handed over one step after its due step or later: late (ms stamps: the slack).
+        self._late_tolerance = max(0.0, step - 2.0 * _T_MS_SLACK)
+        self._expected = ExpectedBroadcasts(config.period, fleet_ids, step)
+        self._start: float | None = None  # the first step this channel took
+        self._next: dict[int, float] = {}  # sender -> time of the next broadcast owed
+        self._given_up: set[int] = set()
+        # Packets in, fate not drawn yet: (t_s + lag, order, sender, payload).
+        self._pending: list[tuple[float, int, int, Payload]] = []
         self._heap: list[tuple[float, int, int, Payload, Delivery]] = []
         self._order = itertools.count()  # heap tie-break: equal due times keep arrival order
         self._seq = 0
@@ -166,7 +185,15 @@ class FormationChannel:
         return True
 
     def poll(self, t_sim: float, own_pos: tuple[float, float, float]) -> list[Sample]:
-        """Samples due at t_sim, oldest due first (drains the bus, never raises on bad data)."""
+        """Samples due at t_sim, oldest due first (drains the bus, never raises on bad data):
+        :meth:`ingest` then :meth:`take`, without waiting for anything owed."""
+        self.ingest(t_sim)
+        return self.take(t_sim, own_pos)
+
+    def ingest(self, t_sim: float) -> None:
+        """Move what the bus holds into the channel (callable several times a step)."""
+        if self._start is None:
+            self._start = t_sim
         for sender, data, _t_wall in self._bus.drain():
             link = self._links.get(sender)
             if link is None:
@@ -179,10 +206,52 @@ class FormationChannel:
                 continue
             if self._rejected(sender, payload, t_sim):
                 continue
-            delivery = link.decide(payload.t, payload.pos_ned, own_pos)
-            if delivery is not None:
-                heapq.heappush(self._heap, (delivery.due, next(self._order), sender, payload,
-                                            delivery))
+            heapq.heappush(self._pending, (payload.t + self.lag, next(self._order), sender,
+                                           payload))
+            nxt = self._expected.next_after(sender, payload.t)
+            if nxt > self._next.get(sender, -math.inf):
+                self._next[sender] = nxt
+            self._given_up.discard(sender)
+
+    def owed(self, t_sim: float, senders: Iterable[int]) -> list[int]:
+        """The senders (of ``senders``, not given up) with a broadcast that can be due at t_sim
+        and has not arrived yet (comms.arrivals)."""
+        limit = owed_through(t_sim, self.lag)
+        out = []
+        for i in senders:
+            if i in self._given_up or i not in self._links:
+                continue
+            nxt = self._next.get(i)
+            if nxt is None:
+                start = self._start if self._start is not None else t_sim
+                nxt = self._next[i] = self._expected.first_from(i, start)
+            if nxt <= limit:
+                out.append(i)
+        return out
+
+    def give_up(self, sender: int) -> None:
+        """Stop waiting for ``sender`` until a packet from it arrives (it died or stalled)."""
+        self._given_up.add(sender)
+
+    @property
+    def given_up(self) -> frozenset[int]:
+        return frozenset(self._given_up)
+
+    def take(self, t_sim: float, own_pos: tuple[float, float, float]) -> list[Sample]:
+        """Draw the fate of the packets whose instant has come, hand over the due samples."""
+        pending = self._pending
+        while pending and pending[0][0] <= t_sim + _T_MS_SLACK:
+            _key, _n, sender, payload = heapq.heappop(pending)
+            if any(t0 <= payload.t < t1 for t0, t1 in self._blackout):
+                self._blacked_out[sender] += 1
+                continue
+            delivery = self._links[sender].decide(payload.t, payload.pos_ned, own_pos)
+            if delivery is None:
+                continue
+            due = max(delivery.due, payload.t + self.step)
+            if due != delivery.due:
+                delivery = Delivery(delivery.t_sent, due, delivery.range)
+            heapq.heappush(self._heap, (due, next(self._order), sender, payload, delivery))
         out: list[Sample] = []
         heap = self._heap
         while heap and heap[0][0] <= t_sim + _T_MS_SLACK:
@@ -195,12 +264,9 @@ class FormationChannel:
         return out
 
     def _rejected(self, sender: int, payload: Payload, t_sim: float) -> bool:
-        """Blackout, future or implausible (module docstring): count it and return True."""
+        """Future or implausible (module docstring): count it and return True. (A packet sent
+        in a blackout is counted when its fate is drawn, in :meth:`take`.)"""
         t = payload.t
-        for t0, t1 in self._blackout:
-            if t0 <= t < t1:
-                self._blacked_out[sender] += 1
-                return True
         if t > t_sim + FUTURE_SLACK:
             self._future[sender] += 1
             return True
@@ -243,7 +309,8 @@ class FormationChannel:
             entry["implausible"] = self._implausible[i]
             entry["blackout"] = self._blacked_out[i]
             links[i] = entry
-        return ChannelStats(self.sent, self.unsent, links, self.unknown_sender, len(self._heap))
+        return ChannelStats(self.sent, self.unsent, links, self.unknown_sender,
+                            len(self._heap) + len(self._pending))
 
 
 class MemoryNetwork:

@@ -315,8 +315,8 @@ def test_tdma_missed_slot_fires_once():
 def test_channel_publishes_in_slot_and_delivers_after_latency():
     cfg = parse_comms({"period": 1.0, "latency": 0.5})
     net = MemoryNetwork()
-    ch1 = FormationChannel(cfg, 1, [1, 2], [2], net.bus(1, [2]), late_tolerance=0.01)
-    ch2 = FormationChannel(cfg, 2, [1, 2], [1], net.bus(2, [1]), late_tolerance=0.01)
+    ch1 = FormationChannel(cfg, 1, [1, 2], [2], net.bus(1, [2]), step=0.01)
+    ch2 = FormationChannel(cfg, 2, [1, 2], [1], net.bus(2, [1]), step=0.01)
     got = []
     for k in range(300):
         t = k * 0.01
@@ -338,7 +338,7 @@ def test_channel_publishes_in_slot_and_delivers_after_latency():
 def test_channel_counts_bad_unknown_and_late_never_raises():
     cfg = parse_comms({"latency": 0.2})
     bus = MemoryNetwork().bus(1, [2])
-    ch = FormationChannel(cfg, 1, [1, 2, 3], [2], bus, late_tolerance=0.01)
+    ch = FormationChannel(cfg, 1, [1, 2, 3], [2], bus, step=0.01)
     bus.inbox.extend(
         [  # what a broken or foreign sender could put on the bus
             (2, b"short", 0.0),

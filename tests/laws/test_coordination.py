@@ -211,7 +211,7 @@ def simulate(
     channels, estimators = {}, {}
     for r, j in enumerate(ids):
         weights = {i: gamma[r, c] for c, i in enumerate(ids) if gamma[r, c] > 0}
-        channels[j] = FormationChannel(cfg, j, ids, weights, net.bus(j, weights), late_tolerance=DT)
+        channels[j] = FormationChannel(cfg, j, ids, weights, net.bus(j, weights), step=DT)
         estimators[j] = NeighbourEstimator(weights, cfg.timeout, dead_reckoning)
     xi = dict(xi0)
     u = dict.fromkeys(ids, U_D)
