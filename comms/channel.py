@@ -147,8 +147,6 @@ class FormationChannel:
         self.step = step
         min_latency = config.airtime if config.range_latency else float(config.latency)
         self.lag = max(min_latency, step)  # comms.arrivals
-        # Handed over one step after its due step or later: late (ms stamps: the slack).
-        self._late_tolerance = max(0.0, step - 2.0 * _T_MS_SLACK)
         self._expected = ExpectedBroadcasts(config.period, fleet_ids, step)
         self._start: float | None = None  # the first step this channel took
         self._next: dict[int, float] = {}  # sender -> time of the next broadcast owed
@@ -248,9 +246,11 @@ class FormationChannel:
             delivery = self._links[sender].decide(payload.t, payload.pos_ned, own_pos)
             if delivery is None:
                 continue
+            # The step it is due at: the first at or after max(t_s + latency, t_s + step).
             due = max(delivery.due, payload.t + self.step)
-            if due != delivery.due:
-                delivery = Delivery(delivery.t_sent, due, delivery.range)
+            if self.step > 0.0:
+                due = math.ceil((due - _T_MS_SLACK) / self.step) * self.step
+            delivery = Delivery(delivery.t_sent, due, delivery.range)
             heapq.heappush(self._heap, (due, next(self._order), sender, payload, delivery))
         out: list[Sample] = []
         heap = self._heap
@@ -259,7 +259,7 @@ class FormationChannel:
             link = self._links[sender]
             if not link.survives(delivery):  # acoustic: half-duplex, collision, SNR
                 continue
-            late = link.handed_over(t_sim, delivery, self._late_tolerance)
+            late = link.handed_over(t_sim, delivery, _T_MS_SLACK)
             out.append(Sample(sender, payload.seq, payload.t, payload.xi, delivery.due, late))
         return out
 
