@@ -277,6 +277,11 @@ def _parse_slow(mav: hil.mavlink2.MAVLink, data: bytes, assembler: hil.SensorAss
         if msg.get_msgId() == hil.mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
             vehicle.on_origin(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
             continue
+        if msg.get_msgId() == hil.mavlink2.MAVLINK_MSG_ID_STATUSTEXT:
+            held = hil.parse_held(msg.text)
+            if held is not None:
+                vehicle.on_clock_held(held)
+            continue
         sample = assembler.feed(msg)
         if sample is not None:
             samples.append(sample)

@@ -254,6 +254,13 @@ class Vehicle:
             self._rebuild_path()
             self._send_origin()
 
+    def on_clock_held(self, waiting_for: list[int]) -> None:
+        """The plant holds the clock at t=0 for these vehicles (its ``held:`` STATUSTEXT)."""
+        if self.running and waiting_for:
+            self.status("Clock held at t=0: waiting for vehicle(s) "
+                        f"{', '.join(map(str, waiting_for))} to arm and start",
+                        M.MAV_SEVERITY_NOTICE)
+
     def on_sensors(self, s: SensorSample) -> tuple[float, float, float, int]:
         """One control step: sensors at time t -> (pitch, yaw, thrust) normalized, mode."""
         problem = self._implausible(s)

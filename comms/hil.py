@@ -13,6 +13,10 @@ Both sides import this module, so the message layout is written down once:
   ``MAV_MODE_FLAG`` bits (the plant starts the clock once every vehicle is armed and in
   AUTO) and ``flags`` = ``HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP``.
 * ``GPS_GLOBAL_ORIGIN`` (plant -> autopilot): the scenario's origin of the local frame.
+* ``STATUSTEXT`` ``held: <ids>`` (plant -> autopilot, every few seconds while the clock is held
+  at t = 0, to each vehicle already armed and in AUTO): the vehicles the clock waits for, as
+  ranges (``held: 2-3,5``; :func:`held_text`, :func:`parse_held`), which the autopilot reports
+  to its ground stations.
 
 The plant is MAVLink system 200, component 1; vehicle *j* is system *j*.
 
@@ -261,6 +265,38 @@ def decode_actuators(msg: mavlink2.MAVLink_message) -> ActuatorSample | None:
         return None
     c = msg.controls
     return ActuatorSample(msg.time_usec, c[1], c[2], c[3], msg.mode)
+
+
+HELD_PREFIX = "held: "
+
+
+def held_text(ids: Sequence[int]) -> bytes:
+    """The plant's ``held: <ids>`` STATUSTEXT text; ids as ranges, so that any set of
+    vehicle ids 1..32 fits one 50-byte STATUSTEXT."""
+    parts: list[str] = []
+    ordered = sorted(set(ids))
+    k = 0
+    while k < len(ordered):
+        end = k
+        while end + 1 < len(ordered) and ordered[end + 1] == ordered[end] + 1:
+            end += 1
+        parts.append(str(ordered[k]) if end == k else f"{ordered[k]}-{ordered[end]}")
+        k = end + 1
+    return (HELD_PREFIX + ",".join(parts)).encode()
+
+
+def parse_held(text: str) -> list[int] | None:
+    """The ids of a ``held: <ids>`` text, or None if it is not one."""
+    if not text.startswith(HELD_PREFIX):
+        return None
+    ids: list[int] = []
+    try:
+        for part in text[len(HELD_PREFIX):].split(","):
+            lo, _, hi = part.partition("-")
+            ids.extend(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        return None
+    return ids
 
 
 def spin_budget(default: float) -> float:

@@ -9,7 +9,7 @@ import signal
 import sys
 
 from comms.config import ConfigError
-from plant_sim.server import PlantServer
+from plant_sim.server import HOLD_TIMEOUT, HoldTimeout, PlantServer
 from plant_sim.world import World
 from scenario.loader import load_scenario
 
@@ -39,6 +39,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="lockstep, but never faster than K simulated s per wall s (default: "
                     "as fast as the machine allows)")
     ap.add_argument("--duration", type=float, help="override the scenario's duration, s")
+    ap.add_argument("--hold-timeout", type=float, default=HOLD_TIMEOUT, metavar="S",
+                    help="give up (exit 3, saying who never armed) when the clock has been held "
+                    "at t=0 for S wall seconds without a vehicle arming, starting or appearing "
+                    f"(default {HOLD_TIMEOUT:g}; 0 = wait for ever, e.g. for a slow manual set-up)")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
     overrides = {}
@@ -57,6 +61,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--max-speed paces the lockstep; with --realtime use --speed")
     if args.duration is not None and args.duration <= 0:
         ap.error("--duration must be > 0")
+    if not (math.isfinite(args.hold_timeout) and args.hold_timeout >= 0):
+        ap.error("--hold-timeout must be a finite number >= 0")
     return args
 
 
@@ -74,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     world = World(sc)
     try:
         server = PlantServer(world, ports, args.bind, args.duration or sc.duration,
-                             args.realtime, args.speed, log, args.max_speed)
+                             args.realtime, args.speed, log, args.max_speed,
+                             hold_timeout=args.hold_timeout)
     except OSError as e:
         print(f"plant_sim: cannot bind vehicle ports {ports}: {e}", file=sys.stderr)
         return 2
@@ -89,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
              + (f" at most x{args.max_speed:g} real time" if args.max_speed else ""))
     try:
         return server.run()
+    except HoldTimeout as e:
+        log.error("%s", e)
+        print(f"plant_sim: {e}", file=sys.stderr)
+        return 3
     finally:
         server.close()
 

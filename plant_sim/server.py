@@ -38,12 +38,18 @@ from comms.mavudp import is_bad, parse_datagram
 from plant_sim.world import World
 
 HOLD_RESEND = 0.05  # wall s between re-sends of the t=0 state while held
+HOLD_TIMEOUT = 120.0  # wall s held at t=0 without progress before the plant gives up
+HOLD_TELL = 3.0  # wall s between the "waiting for vehicles ..." texts to the armed vehicles
 ORIGIN_RESEND = 1.0  # wall s between GPS_GLOBAL_ORIGIN messages while held
 LOCKSTEP_RESEND = 0.2  # wall s of silence before the current state is sent again
 DEAD_AFTER = 2.0  # wall s without an answer before a vehicle leaves the lockstep
 PACE_SLACK = 0.02  # wall s --max-speed may fall behind its pace and make up (oversleeping)
 MAX_DATAGRAMS_PER_SOCKET = 64  # per _receive call: a flood on one port cannot stall the others
 _MAX_DATAGRAM = 65535
+
+
+class HoldTimeout(RuntimeError):
+    """The clock was held at t=0 for ``hold_timeout`` wall s without progress."""
 
 
 @dataclass
@@ -70,8 +76,9 @@ class PlantServer:
 
     def __init__(self, world: World, ports: dict[int, int], bind: str, duration: float,
                  realtime: bool, speed: float, log: logging.Logger,
-                 max_speed: float | None = None) -> None:
+                 max_speed: float | None = None, hold_timeout: float = HOLD_TIMEOUT) -> None:
         self.world = world
+        self.hold_timeout = hold_timeout  # 0: hold for ever
         # Lockstep: at most max_speed simulated s per wall s (None: as fast as the machine).
         self.max_speed = None if realtime else max_speed
         self.log = log
@@ -216,9 +223,17 @@ class PlantServer:
 
     # ------------------------------------------------------------------ phases
     def _hold(self) -> bool:
-        """Hold the clock at 0 until every vehicle is armed and in AUTO; False if stopped."""
-        next_state = next_origin = 0.0
+        """Hold the clock at 0 until every vehicle is armed and in AUTO; False if stopped.
+
+        Every ``HOLD_TELL`` s the vehicles already armed and in AUTO get a STATUSTEXT naming
+        the ones they wait for (the autopilot relays it to its ground stations). With no
+        progress (a vehicle appearing, arming or starting) for ``hold_timeout`` wall s, raise
+        :class:`HoldTimeout` naming the vehicles that never armed, or were never heard.
+        """
+        next_state = next_origin = next_tell = 0.0
         waiting_for: set[int] = set()
+        progress = time.monotonic()
+        heard = 0
         while not self.stop_requested:
             wall = time.monotonic()
             if wall >= next_state:
@@ -229,8 +244,13 @@ class PlantServer:
                 self._send_origin()
             self._receive(HOLD_RESEND)
             pending = {p.sysid for p in self.ports if (p.mode & hil.ARMED_AUTO) != hil.ARMED_AUTO}
+            now_heard = sum(p.addr is not None for p in self.ports)
+            if pending != waiting_for or now_heard != heard:
+                progress = wall
+                heard = now_heard
             if pending != waiting_for:
                 waiting_for = pending
+                next_tell = wall  # tell the armed vehicles at once
                 if pending:
                     self.log.info("clock held at t=0, waiting for vehicles %s to arm and start",
                                   sorted(pending))
@@ -240,7 +260,33 @@ class PlantServer:
                 for p in self.ports:
                     p.answered_us = -1
                 return True
+            if wall >= next_tell:
+                next_tell = wall + HOLD_TELL
+                self._tell_held(sorted(pending))
+            if self.hold_timeout > 0 and wall - progress > self.hold_timeout:
+                raise HoldTimeout(self._hold_problem(sorted(pending)))
         return False
+
+    def _hold_text(self, pending: list[int]) -> str:
+        unheard = [p.sysid for p in self.ports if p.addr is None]
+        text = f"Clock held at t=0: waiting for vehicle(s) {', '.join(map(str, pending))}"
+        return text + (f" (never heard: {', '.join(map(str, unheard))})" if unheard else "")
+
+    def _hold_problem(self, pending: list[int]) -> str:
+        return (f"{self._hold_text(pending)} to arm and start: no progress for "
+                f"{self.hold_timeout:g} s wall (--hold-timeout), giving up")
+
+    def _tell_held(self, pending: list[int]) -> None:
+        """STATUSTEXT ``held: <ids>`` (comms.hil) to each vehicle already armed and in AUTO."""
+        frame = self.mav.statustext_encode(hil.mavlink2.MAV_SEVERITY_NOTICE,
+                                           hil.held_text(pending)).pack(self.mav)
+        for p in self.ports:
+            if p.addr is None or (p.mode & hil.ARMED_AUTO) != hil.ARMED_AUTO:
+                continue
+            try:
+                p.sock.sendto(frame, p.addr)
+            except OSError:
+                pass
 
     def _run_lockstep(self) -> None:
         """Advance one period once every live vehicle has answered the current state.
