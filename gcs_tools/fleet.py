@@ -4,13 +4,15 @@ mission.py starts them, but nothing else: no upload, no arming, no recording.
 For a ground station of your own (``gcs_tools/mission.py SCENARIO --no-spawn``, MAVProxy,
 QGroundControl, a pymavlink script): it prints each vehicle's GCS address and the matching
 ``mission.py --no-spawn`` command, then waits until the plant exits (at the scenario's
-duration once every vehicle is armed and in AUTO) or Ctrl-C, and stops every process it
-started. The process logs go to ``--out`` (default: a temporary folder, kept).
+duration once every vehicle is armed and in AUTO), Ctrl-C or SIGTERM, and stops every process
+it started (each also dies with it if it is killed: gcs_tools.processes). The process logs go
+to ``--out`` (default: a temporary folder, kept).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import tempfile
 import time
@@ -22,7 +24,13 @@ from comms.config import ConfigError
 from gcs_tools.argtypes import positive_float
 from gcs_tools.launch import REPO_ROOT, Launcher, child_env
 from gcs_tools.ports import LOOPBACK, PortMode, VehiclePorts, plan_ports
-from gcs_tools.processes import ManagedProcess, ProcessExited, ProcessGroup
+from gcs_tools.processes import (
+    ManagedProcess,
+    ProcessExited,
+    ProcessGroup,
+    Terminated,
+    sigterm_raises,
+)
 from gcs_tools.run_options import RunOptions
 from scenario.loader import load_scenario
 from scenario.model import Scenario
@@ -70,7 +78,11 @@ class Fleet:
         self.procs.stop_all()
 
     def __enter__(self) -> Fleet:
-        return self.start()
+        try:
+            return self.start()
+        except BaseException:  # a signal or a failure half-way: stop what did start
+            self.stop()
+            raise
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
@@ -104,7 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as e:
         print(f"fleet: {args.scenario}: {e}", file=sys.stderr)
         return 2
-    with fleet:
+    with sigterm_raises(), fleet:
         for j, (host, port) in fleet.gcs.items():
             print(f"vehicle {j}: GCS udp {host}:{port} (e.g. mavproxy.py --master "
                   f"udpout:{host}:{port})")
@@ -118,6 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
         except KeyboardInterrupt:
             return 0
+        except Terminated:
+            return 128 + signal.SIGTERM
     return 0 if fleet.plant is None or fleet.plant.returncode == 0 else 1
 
 

@@ -5,25 +5,91 @@ group and a terminal Ctrl-C reaches only the runner, which then stops the
 children in order) with stdout and stderr in one log file in the run folder.
 Stopping escalates SIGINT -> SIGTERM -> SIGKILL, each signal sent to the whole
 process group so grandchildren go too.
+
+Children die with their parent even when it cannot stop them (SIGKILL, a crash): every child
+started here (:func:`popen`, :class:`ProcessGroup`) asks the kernel for SIGTERM when its
+parent goes (``prctl(PR_SET_PDEATHSIG)``, Linux; :func:`die_with_parent`), and each of our
+programs does the same for its own children, so a whole tree goes. The kernel sends it when
+the *thread* that started the child exits: start children from the main thread, or from a
+thread that waits for them (``subprocess.run`` in a pool thread is fine).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType, TracebackType
-from typing import IO
+from typing import IO, Any
 
 DEFAULT_SIGINT_TIMEOUT = 3.0
 DEFAULT_SIGTERM_TIMEOUT = 2.0
 TAIL_LINES = 15
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
+    """A ``preexec_fn`` that makes the child receive ``sig`` when this process (the thread
+    that forks it) ends; None where the kernel has no such thing (not Linux)."""
+    prctl = _PRCTL
+    if prctl is None:
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:  # runs in the child between fork and exec: no allocation-heavy code
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before the prctl: do not run orphaned
+            os._exit(1)
+
+    return preexec
+
+
+def popen(argv: Sequence[str], **kwargs: Any) -> subprocess.Popen:
+    """subprocess.Popen of a child that dies with this process (:func:`die_with_parent`)."""
+    return subprocess.Popen(list(argv), preexec_fn=die_with_parent(), **kwargs)
+
+
+def run(argv: Sequence[str], timeout: float | None = None, **kwargs: Any
+        ) -> subprocess.CompletedProcess:
+    """subprocess.run of a child that dies with this process; on any exception (a timeout,
+    KeyboardInterrupt, :class:`Terminated`) its process group is stopped first, then it is
+    re-raised. Output is captured as text if ``capture_output`` is given."""
+    capture = kwargs.pop("capture_output", False)
+    if capture:
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+    kwargs.setdefault("start_new_session", True)
+    proc = popen(argv, **kwargs)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except BaseException:
+        stop_tree(proc)
+        raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def stop_tree(proc: subprocess.Popen, sigterm_timeout: float = 10.0) -> None:
+    """Stop a child that leads its own process group: SIGTERM to the group, then SIGKILL."""
+    for sig, timeout in ((signal.SIGTERM, sigterm_timeout), (signal.SIGKILL, 5.0)):
+        if proc.poll() is not None:
+            break
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout)
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)  # a grandchild left in the group
+    with contextlib.suppress(ValueError, OSError):
+        proc.communicate(timeout=1.0)  # close the pipes
 
 
 def tail(path: Path, lines: int = TAIL_LINES) -> str:
@@ -153,6 +219,7 @@ class ProcessGroup:
                 cwd=self.cwd,
                 env=self.env,
                 start_new_session=True,
+                preexec_fn=die_with_parent(),
             )
         except BaseException:
             log.close()
