@@ -59,12 +59,14 @@ from bench.procmon import ProcessMonitor
 from bench.scenarios import formation
 from comms.hil import SPIN_ENV
 from gcs_tools.ports import PortAllocator
+from gcs_tools.processes import Terminated, popen, sigterm_raises, stop_tree
 from gcs_tools.sweep_task import PORT_TAKEN, SETUP_RETRIES
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"
 MISSION = ROOT / "gcs_tools" / "mission.py"
 RUN_TIMEOUT = 900.0  # wall s for one run before it is stopped
+HOLD_TIMEOUT = 60.0  # wall s the transport case's plant waits for its stand-ins to arm
 # ``paper`` with another busy wait (SITL_SPIN_US, microseconds) or without CPU pinning:
 # (environment, extra mission.py arguments).
 PAPER_VARIANTS: dict[str, tuple[dict[str, str], list[str]]] = {
@@ -124,15 +126,22 @@ def _monitored(argv: list[str], cwd: Path, log: Path,
     env = {**os.environ, "PYTHONPATH": str(ROOT), **(env_extra or {})}
     t0 = time.monotonic()
     with open(log, "w") as out, open(log.with_suffix(".err"), "w") as err:
-        proc = subprocess.Popen(argv, cwd=cwd, stdout=out, stderr=err, env=env)
+        # Its own session (so stop_tree reaches its whole tree), dying with the bench.
+        proc = popen(argv, cwd=cwd, stdout=out, stderr=err, env=env, start_new_session=True)
         mon = ProcessMonitor(proc.pid).start()
         try:
             code = proc.wait(timeout=RUN_TIMEOUT)
         except subprocess.TimeoutExpired:
             proc.send_signal(2)
-            code = proc.wait(timeout=60)
+            try:
+                code = proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                stop_tree(proc)
+                code = proc.returncode if proc.returncode is not None else -9
         finally:
             mon.stop()
+            if proc.poll() is None:  # a signal to the bench (Terminated, Ctrl-C)
+                stop_tree(proc)
     return code, time.monotonic() - t0, mon.by_kind()
 
 
@@ -171,21 +180,26 @@ def transport_run(scenario: Path, work: Path, extra: list[str] = ()) -> dict[str
     ports = PortAllocator()
     plant_ports = {j: ports.udp() for j in range(1, n + 1)}
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    argv = [sys.executable, "-m", "plant_sim", "--scenario", str(scenario), *extra]
+    argv = [sys.executable, "-m", "plant_sim", "--scenario", str(scenario),
+            "--hold-timeout", f"{HOLD_TIMEOUT:g}", *extra]
     for j, port in plant_ports.items():
         argv += ["--port", f"{j}={port}"]
     with open(work / "plant.log", "w") as log:
-        plant = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
-        echoes = [subprocess.Popen([sys.executable, "-m", "bench.echo_autopilot", "--sysid",
-                                    str(j), "--plant-port", str(port), "--idle", "1"],
-                                   cwd=ROOT, env=env) for j, port in plant_ports.items()]
+        procs = [popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env,
+                       start_new_session=True)]
         try:
-            code = plant.wait(timeout=RUN_TIMEOUT)
+            # The stand-ins wait for the plant (however slow its start), not the reverse.
+            procs += [popen([sys.executable, "-m", "bench.echo_autopilot", "--sysid", str(j),
+                             "--plant-port", str(port), "--idle", "1"],
+                            cwd=ROOT, env=env, start_new_session=True)
+                      for j, port in plant_ports.items()]
+            try:
+                code = procs[0].wait(timeout=RUN_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                code = -1
         finally:
-            for proc in [plant, *echoes]:
-                if proc.poll() is None:
-                    proc.terminate()
-                proc.wait(timeout=30)
+            for proc in procs:
+                stop_tree(proc, 30.0)
     stats = plant_stats(work)
     if code != 0 or stats is None:
         return {"error": f"plant exited {code}: {(work / 'plant.log').read_text()[-600:]}"}
@@ -244,6 +258,8 @@ def repeat(n: int, fn, *args: Any) -> dict[str, Any]:
         with tempfile.TemporaryDirectory(prefix="auv-bench-") as tmp:
             try:
                 runs.append(fn(*args, Path(tmp)))
+            except Terminated:
+                raise
             except Exception as e:  # a benchmark reports, it does not fail
                 runs.append({"error": f"{type(e).__name__}: {e}"})
     return summarize(runs)
@@ -277,7 +293,21 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the cases; on SIGINT/SIGTERM stop the run in progress and every process it
+    started, and exit 130/143 without a result."""
     args = parse_args(argv)
+    try:
+        with sigterm_raises():
+            return _bench(args)
+    except KeyboardInterrupt:
+        print("bench: interrupted; every process it started is stopped", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("bench: terminated; every process it started is stopped", file=sys.stderr)
+        return 143
+
+
+def _bench(args: argparse.Namespace) -> int:
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     result: dict[str, Any] = {"machine": machine(), "repeat": args.repeat, "cases": {}}
     paper_extra = ["--duration", "60"] if args.quick else []

@@ -67,7 +67,7 @@ def _instrument(module: str) -> Callable[[], int]:
             (entry, "_serve_plant", "state in -> command out -> rest of the step"),
             (vehicle.Vehicle, "on_sensors", "  laws and coordination (on_sensors)"),
             (formation.Formation, "step", "    coordination (Formation.step)"),
-            (channel.FormationChannel, "poll", "      link model (channel.poll)"),
+            (channel.FormationChannel, "take", "      link model (channel.take)"),
             (vehicle.Vehicle, "after_command", "  after the command (broadcast, telemetry)"),
             (bus.FormationBus, "publish", "    Zenoh put"),
             (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),

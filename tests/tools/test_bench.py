@@ -106,7 +106,10 @@ def test_paced_lockstep_never_runs_faster_than_max_speed(tmp_path):
 
     res = transport_run(PAPER, tmp_path, ["--duration", "3", "--max-speed", "10"])
     assert "error" not in res, res
-    assert 8.0 < res["realtime_factor"] <= 10.05, res
+    stats = json.loads((tmp_path / "plant.log").read_text().split(" stats ", 1)[1].splitlines()[0])
+    assert stats["steps"] == 300
+    # The bound is the claim; how close a loaded machine gets to it is make bench's business.
+    assert 0.0 < res["realtime_factor"] <= 10.05, res
 
 
 def test_phase_timers_report_every_process_kind(capsys):
