@@ -23,7 +23,7 @@ from autopilot.formation import Formation
 from comms.arrivals import ExpectedBroadcasts
 from comms.channel import FormationChannel, MemoryNetwork
 from comms.config import parse_comms
-from tests.e2e import SCENARIOS, run_mission
+from tests.helpers.e2e import SCENARIOS, run_mission
 
 DT = 0.01
 ORIGIN = (0.0, 0.0, 0.0)
@@ -148,6 +148,12 @@ class _SilentBus:
 
     def set_neighbours(self, neighbours) -> None:
         pass
+
+    def publish_gamma(self, row) -> None:
+        pass
+
+    def query_gamma_rows(self, timeout: float) -> dict:
+        return {}
 
 
 @pytest.mark.parametrize("closes", [False, True])

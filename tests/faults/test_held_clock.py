@@ -15,8 +15,8 @@ import pytest
 import yaml
 
 from comms import hil
-from tests.e2e import SCENARIOS
-from tests.faults import (
+from tests.helpers.e2e import SCENARIOS
+from tests.helpers.faults import (
     M,
     Procs,
     RawGcs,
@@ -36,6 +36,18 @@ def _two_vehicles(tmp_path):
     data["vehicles"] = data["vehicles"][:2]
     data["formation"]["links"] = [[1, 2, 4.0]]
     return write_yaml(tmp_path / "two.yaml", data)
+
+
+def _held_text(gcs: RawGcs, timeout: float) -> str | None:
+    """The vehicle's next held-clock STATUSTEXT; heartbeats go on (a GCS that fell silent for
+    10 s gets no more texts)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        gcs.send(gcs.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        text = gcs.wait_text("Clock held at t=0", timeout=1.0)
+        if text is not None:
+            return text
+    return None
 
 
 @pytest.mark.parametrize("ids", [[2], [1, 2, 3], [2, 3, 4, 7, 9, 10, 11],
@@ -79,12 +91,12 @@ def test_armed_vehicle_says_whom_the_held_clock_waits_for(tmp_path):
                 assert time.monotonic() < deadline, procs.log("autopilot-1")
                 time.sleep(0.2)
             assert gcs.command(1, M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
-            text = gcs.wait_text("Clock held at t=0", timeout=10.0)
+            text = _held_text(gcs, 10.0)
             assert text == "Clock held at t=0: waiting for vehicle(s) 2 to arm and start", \
                 procs.log("plant")
             # said again a few seconds later, not once per state
             t_again = time.monotonic()
-            assert gcs.wait_text("Clock held at t=0", timeout=10.0) is not None
+            assert _held_text(gcs, 10.0) is not None
             assert time.monotonic() - t_again > 1.0
         # vehicle 2 never comes: the plant gives up after 8 s without progress
         assert plant.wait(timeout=30) == 3

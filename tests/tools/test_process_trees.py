@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from gcs_tools.processes import popen
-from tests.e2e import ROOT, SCENARIOS
-from tests.proctree import cmdlines, gone_within, kill_all, watch_tree
+from tests.helpers.e2e import ROOT, SCENARIOS
+from tests.helpers.proctree import cmdlines, gone_within, kill_all, watch_tree
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1",
