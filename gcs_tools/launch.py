@@ -67,6 +67,9 @@ class Launcher:
             argv += ["--nominal", f"{name}={value!r}"]
         if options.signing_key is not None:
             argv += ["--signing-key", str(Path(options.signing_key).resolve())]
+        if options.realtime or options.speed is not None:
+            # Real time: a step must not wait for a neighbour's sample (README, the clock).
+            argv += ["--link-wait", "0"]
         return argv + ["--log-level", options.log_level]
 
 

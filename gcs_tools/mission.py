@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shlex
 import signal
 import sys
@@ -40,7 +41,7 @@ from comms.config import ConfigError
 from comms.mavudp import load_signing_key
 from gcs_tools.argtypes import positive_float, udpout, vehicle_address
 from gcs_tools.launch import Launcher
-from gcs_tools.ports import plan_ports
+from gcs_tools.ports import LOOPBACK, plan_ports
 from gcs_tools.processes import Terminated
 from gcs_tools.run_options import (
     EXIT_CONFIG,
@@ -89,7 +90,7 @@ host (contract ports; `mission.py S.yaml --print-commands` prints these lines ex
   python -m autopilot --sysid 2 --comms S.yaml --fleet F --zenoh-listen tcp/127.0.0.1:7448 \\
       --zenoh-connect tcp/127.0.0.1:7447 --zenoh-connect tcp/127.0.0.1:7449 &
   python -m autopilot --sysid 3 ... (likewise) &
-  python gcs_tools/mission.py S.yaml --no-spawn
+  python gcs_tools/mission.py S.yaml --no-spawn --vehicle 1=127.0.0.1:14540 ...
 (`python -m gcs_tools.fleet S.yaml` starts them all that way and prints the mission.py line.)
 Autopilot J reaches the plant on UDP 4560+J-1 and binds its GCS port 14540+J-1 (add
 --nominal FIELD=VALUE for each of the scenario's autopilot.nominal overrides). On other
@@ -186,16 +187,24 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def print_commands(sc: Scenario, scenario_file: Path, options: RunOptions) -> None:
-    """The command lines mission.py would start, for starting them by hand."""
+    """The command lines mission.py would start, for starting them by hand: pasted as printed
+    they run this scenario (the plant with the same --duration, the attach line naming each
+    vehicle's GCS port, so on a shared machine with --ports auto it talks to these vehicles
+    and to nothing else that listens on the contract ports)."""
     launcher = Launcher("python")
     ports = plan_ports(sc.ids, options.ports)
-    fleet = sc.name
-    print(shlex.join(launcher.plant(scenario_file, ports, options)) + " &")
+    fleet = sc.name if options.ports == "contract" else f"{sc.name}-{os.getpid()}"
+    duration = ["--duration", f"{options.duration:g}"] if options.duration else []
+    print(shlex.join(launcher.plant(scenario_file, ports, options) + duration) + " &")
     for j in sc.ids:
         argv = launcher.autopilot(j, scenario_file, ports, fleet, options, sc.nominal)
         print(shlex.join(argv) + " &")
-    print(shlex.join(["python", "gcs_tools/mission.py", str(scenario_file), "--no-spawn"]
-                     + (["--duration", f"{options.duration:g}"] if options.duration else [])))
+    attach = ["python", "gcs_tools/mission.py", str(scenario_file), "--no-spawn"]
+    for j in sc.ids:
+        attach += ["--vehicle", f"{j}={LOOPBACK}:{ports[j].gcs}"]
+    if options.signing_key is not None:
+        attach += ["--signing-key", str(Path(options.signing_key).resolve())]
+    print(shlex.join(attach + duration))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
