@@ -55,6 +55,9 @@ from scenario.writer import write_scenario
 
 FLUSH_DELAY = 0.5  # wall s the autopilots get to send their last telemetry after the plant exits
 SILENCE_WARNING = 10.0  # wall s without any message from a vehicle before saying so
+# STATUSTEXTs printed while recording: whom a held clock waits for (the vehicle repeats it every
+# few seconds), a neighbour's sample that did not come in time (the run may then differ).
+RELAYED_TEXTS = ("Clock held at t=0", "run may differ")
 # --no-spawn: nothing to poll but the telemetry.
 END_SLACK = 0.5  # sim s: telemetry this close to the duration means the plant is at its end
 END_QUIET = 1.0  # wall s without a newer sample after that: the plant has exited
@@ -91,6 +94,7 @@ class Run:
         self.lost: list[str] = []  # processes (or vehicles) lost mid-run under --on-loss continue
         self.lost_ids: set[int] = set()
         self.lost_at: dict[int, float] = {}  # wall time each lost vehicle was found lost
+        self._texts_seen: dict[int, int] = {}  # per vehicle: STATUSTEXTs looked at so far
         self.restarts: dict[int, int] = {}  # --on-loss restart: restarts per vehicle
         self.pinning = CpuPinning(self.say)  # the processes' CPUs, if pinned
         self.key = (load_signing_key(options.signing_key)
@@ -322,6 +326,7 @@ class Run:
                 self._check_vehicles()
             self._check_rejoined(procs)
             self._warn_silent(silent)
+            self._relay_texts()
             if self.status is not None:
                 self.status.update()
             time.sleep(POLL_PERIOD)
@@ -333,6 +338,16 @@ class Run:
             proc.stopping = True
         what = "plant finished the run" if self.options.spawn else "the telemetry reached the end"
         self.say(f"{what} after {time.monotonic() - t0:.1f} s wall")
+
+    def _relay_texts(self) -> None:
+        """Print each new STATUSTEXT of RELAYED_TEXTS, with the vehicle's id."""
+        for j, link in self.links.items():
+            texts = link.statustexts
+            n = len(texts)
+            for _wall, _severity, text in texts[self._texts_seen.get(j, 0):n]:
+                if any(w in text for w in RELAYED_TEXTS):
+                    self.say(f"vehicle {j}: {text}")
+            self._texts_seen[j] = n
 
     def _warn_silent(self, silent: set[int]) -> None:
         """Say once when a vehicle has sent nothing for a while (a stalled lockstep)."""

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from comms import hil
-from tests.helpers.e2e import SCENARIOS
+from tests.helpers.e2e import ROOT, SCENARIOS
 from tests.helpers.faults import (
     M,
     Procs,
@@ -108,3 +108,36 @@ def test_hold_timeout_flag_is_checked():
     res = subprocess.run([sys.executable, "-m", "plant_sim", "--scenario", "x.yaml",
                           "--hold-timeout", "-1"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "--hold-timeout" in res.stderr
+
+
+@pytest.mark.timeout(120)
+def test_mission_runner_prints_whom_the_held_clock_waits_for(tmp_path):
+    """mission.py attached to vehicle 1 of a two-vehicle plant: vehicle 2 never comes, and
+    mission.py prints what vehicle 1 says about the held clock."""
+    plant_scenario = _two_vehicles(tmp_path)
+    data = yaml.safe_load(plant_scenario.read_text())
+    data["vehicles"], data["formation"]["links"] = data["vehicles"][:1], []
+    own = write_yaml(tmp_path / "one.yaml", data)
+    plant_ports = {1: free_port(), 2: free_port()}
+    gcs_port = free_port()
+    with Procs(tmp_path) as procs:
+        procs.start("plant", plant_argv(plant_scenario, plant_ports, "--hold-timeout", "60"))
+        procs.start("autopilot-1", autopilot_argv(1, plant_ports[1], gcs_port, "--no-zenoh",
+                                                  "--comms", str(own)))
+        mission = subprocess.Popen(
+            [sys.executable, str(ROOT / "gcs_tools" / "mission.py"), str(own), "--no-spawn",
+             "--vehicle", f"1=127.0.0.1:{gcs_port}", "--out", str(tmp_path / "run")],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            lines = []
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                line = mission.stdout.readline()
+                lines.append(line)
+                if "vehicle 1: Clock held at t=0: waiting for vehicle(s) 2" in line or not line:
+                    break
+            assert "vehicle 1: Clock held at t=0: waiting for vehicle(s) 2" in lines[-1], \
+                "".join(lines)
+        finally:
+            mission.terminate()
+            mission.communicate(timeout=30)
