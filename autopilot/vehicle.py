@@ -39,7 +39,7 @@ from autopilot.telemetry import LINK_STATS, StreamScheduler
 from comms.hil import ARMED_AUTO, SensorSample
 from comms.mission_item import MissionItem
 from geometry.geodesy import Origin
-from geometry.path import Path
+from geometry.path import Path, above_surface
 from laws.cross_track import cross_track_control
 from laws.linkage import validate_speed
 from laws.nominal_model import NominalModel
@@ -131,10 +131,9 @@ class Vehicle:
             return f"speed envelope (3.50): {e}", False
         if p[f"FORM_G_{self.sysid}"] != 0.0:
             return f"FORM_G_{self.sysid}: a vehicle cannot link to itself (gamma_jj = 0)", False
-        if not self.model.satisfies_los_condition(p["LOS_DELTA"]):
-            need = max(self.model.c_w_u_max(), self.model.c_v_u_max())
-            return (f"LOS_DELTA {p['LOS_DELTA']:g} m breaks U_max < Delta/C (needs > "
-                    f"{need:.2f} m)", False)
+        los = self.model.los_condition_problem(p["LOS_DELTA"])
+        if los is not None:
+            return f"LOS_DELTA: {los}", False
         linkage = self.formation.linkage_problem()
         if linkage is not None:
             return linkage
@@ -222,10 +221,17 @@ class Vehicle:
     def validate_mission(self, items: list[MissionItem]) -> str | None:
         if self.origin is None and any(i.frame != M.MAV_FRAME_LOCAL_NED for i in items):
             return "global-frame mission but no origin known yet"
+        points = [i.to_ned(self.origin or Origin(0.0, 0.0)) for i in items]
         try:
-            Path([i.to_ned(self.origin or Origin(0.0, 0.0)) for i in items])
+            Path(points)
         except ValueError as e:
             return str(e)
+        k = above_surface(points)
+        if k is not None:
+            return f"waypoint {k} is above the surface (down {points[k][2]:g} m < 0)"
+        los = self.model.los_condition_problem(self.params["LOS_DELTA"])
+        if los is not None:
+            return f"LOS_DELTA: {los}"
         return None
 
     def mission_accepted(self, items: list[MissionItem]) -> None:

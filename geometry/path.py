@@ -46,6 +46,15 @@ def segment_problem(a: Sequence[float], b: Sequence[float]) -> SegmentProblem | 
     return None
 
 
+def above_surface(points: Iterable[Sequence[float]]) -> int | None:
+    """Index of the first point (NED, m) above the sea surface (down < 0), or None: an AUV path
+    lies at or below it (the scenario loader and the autopilot's mission check both ask)."""
+    for k, p in enumerate(points):
+        if p[2] < 0.0:
+            return k
+    return None
+
+
 @dataclass(frozen=True, slots=True)
 class Segment:
     """Segment k: start W_k, unit axes of path frame k in NED, length L_k, start arc length S_k."""

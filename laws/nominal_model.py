@@ -253,6 +253,14 @@ class NominalModel:
         """Theorem 3.4's U_max < min(Delta/C_w, Delta/C_v) for the lookahead ``delta`` (m)."""
         return max(self.c_w_u_max(), self.c_v_u_max()) < delta
 
+    def los_condition_problem(self, delta: float) -> str | None:
+        """Why the lookahead ``delta`` (m) breaks Theorem 3.4's condition, or None."""
+        if self.satisfies_los_condition(delta):
+            return None
+        need = max(self.c_w_u_max(), self.c_v_u_max())
+        return (f"lookahead {delta:g} m breaks U_max < Delta/C of Theorem 3.4 (needs > "
+                f"{need:.2f} m)")
+
 
 def _steady_ratio(
     lin_vel: float,

@@ -39,7 +39,7 @@ import yaml
 from comms.acoustic.mac import check_tdma
 from comms.config import ConfigError, LinkConfig, parse_comms
 from geometry.geodesy import Origin
-from geometry.path import segment_problem
+from geometry.path import above_surface, segment_problem
 from laws.linkage import validate_gamma, validate_speed
 from laws.nominal_model import NominalModel
 from scenario import checks as C
@@ -124,6 +124,9 @@ def load_waypoint_file(name: str, key: str, base_dir: Path, origin: Origin) -> t
                           f"{e.strerror or e}") from None
     except WaypointFileError as e:
         raise ConfigError(key, f"waypoint file {str(file)!r}: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(key, f"waypoint file {str(file)!r} is not a text (UTF-8) file: byte "
+                          f"{e.start} cannot be decoded (a binary file?)") from None
     points = to_ned(items, origin)
     return tuple((float(n), float(e), float(d)) for n, e, d in points)
 
@@ -140,6 +143,10 @@ def _check_path(points: Sequence[Point], key: str) -> None:
                     f"{key}[{k}][{c}]",
                     f"{p[c]:g} m is beyond the +-{MAX_HORIZONTAL:.0f} m a MISSION_ITEM_INT carries",
                 )
+    k = above_surface(points)
+    if k is not None:
+        raise ConfigError(f"{key}[{k}]", f"down {points[k][2]:g} m < 0 is above the sea surface "
+                          "(an AUV path lies at or below it: down >= 0)")
     for k in range(1, len(points)):
         problem = segment_problem(points[k - 1], points[k])
         if problem == "zero-length":
@@ -304,6 +311,11 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     path = _parse_path(top["path"], Path(source).parent, origin)
     speed = C.positive(top["speed"], "speed")
     controller = _parse_controller(top)
+    nominal = _parse_autopilot(top)
+    los = dataclasses.replace(NominalModel(), **dict(nominal)).los_condition_problem(
+        controller.lookahead)
+    if los is not None:  # the autopilot would refuse to arm: say it before anything starts
+        raise ConfigError("controller.lookahead", los)
     vehicles = _parse_vehicles(top)
     ids = [v.id for v in vehicles]
     formation = _parse_formation(top, ids)
@@ -329,7 +341,7 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         comms=comms,
         ocean_current=current,
         sensors=_parse_sensors(top),
-        nominal=_parse_autopilot(top),
+        nominal=nominal,
     )
 
 
@@ -357,6 +369,9 @@ def _read(path: Path) -> Any:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(str(path), f"cannot read: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(str(path), f"not a text (UTF-8) file: byte {e.start} cannot be "
+                          "decoded (a binary file?)") from None
     try:
         data = yaml.load(text, Loader=_StrictLoader)  # a SafeLoader: no arbitrary objects
     except yaml.YAMLError as e:
@@ -364,6 +379,12 @@ def _read(path: Path) -> Any:
     if data is None:
         raise ConfigError(str(path), "empty file (expected a mapping with path, speed, vehicles)")
     return data
+
+
+def read_data(path: str | Path) -> Any:
+    """The YAML data of a scenario file, not checked yet (ConfigError naming the file if it
+    cannot be read or parsed): for a tool that edits a scenario before checking it."""
+    return _read(Path(path))
 
 
 def load_scenario(path: str | Path) -> Scenario:
