@@ -133,7 +133,7 @@ class Vehicle:
             return f"FORM_G_{self.sysid}: a vehicle cannot link to itself (gamma_jj = 0)", False
         los = self.model.los_condition_problem(p["LOS_DELTA"])
         if los is not None:
-            return f"LOS_DELTA: {los}", False
+            return f"LOS_DELTA {los}", False
         linkage = self.formation.linkage_problem()
         if linkage is not None:
             return linkage
@@ -231,7 +231,7 @@ class Vehicle:
             return f"waypoint {k} is above the surface (down {points[k][2]:g} m < 0)"
         los = self.model.los_condition_problem(self.params["LOS_DELTA"])
         if los is not None:
-            return f"LOS_DELTA: {los}"
+            return f"LOS_DELTA {los}"
         return None
 
     def mission_accepted(self, items: list[MissionItem]) -> None:

@@ -254,11 +254,12 @@ class NominalModel:
         return max(self.c_w_u_max(), self.c_v_u_max()) < delta
 
     def los_condition_problem(self, delta: float) -> str | None:
-        """Why the lookahead ``delta`` (m) breaks Theorem 3.4's condition, or None."""
+        """Why the lookahead ``delta`` (m) breaks Theorem 3.4's condition ("<delta> m breaks
+        ...", for the caller to prefix with the quantity's name), or None."""
         if self.satisfies_los_condition(delta):
             return None
         need = max(self.c_w_u_max(), self.c_v_u_max())
-        return (f"lookahead {delta:g} m breaks U_max < Delta/C of Theorem 3.4 (needs > "
+        return (f"{delta:g} m breaks U_max < Delta/C of Theorem 3.4 (needs > "
                 f"{need:.2f} m)")
 
 

@@ -315,7 +315,7 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     los = dataclasses.replace(NominalModel(), **dict(nominal)).los_condition_problem(
         controller.lookahead)
     if los is not None:  # the autopilot would refuse to arm: say it before anything starts
-        raise ConfigError("controller.lookahead", los)
+        raise ConfigError("controller.lookahead", f"lookahead {los}")
     vehicles = _parse_vehicles(top)
     ids = [v.id for v in vehicles]
     formation = _parse_formation(top, ids)
