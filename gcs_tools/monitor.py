@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import signal
 import sys
 import threading
 import time
@@ -32,6 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from gcs_tools.argtypes import positive_float, vehicle_address
 from gcs_tools.client import VehicleLink
 from gcs_tools.ports import LOOPBACK, gcs_port
+from gcs_tools.processes import Terminated, sigterm_raises
 from gcs_tools.tlog import TlogWriter
 
 MODES = {3: "AUTO", 19: "MANUAL"}  # ArduSub custom_mode numbers (autopilot/vehicle.py)
@@ -173,6 +175,8 @@ class Monitor:
                     return 1
         except KeyboardInterrupt:
             pass
+        except Terminated:
+            return 128 + signal.SIGTERM
         finally:
             for link in self.links.values():
                 link.close()
@@ -233,11 +237,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         addresses = {j: (LOOPBACK, gcs_port(j)) for j in args.ids}
     tty = sys.stdout.isatty() and not args.lines
-    if args.tlog is not None:
-        with TlogWriter(args.tlog) as tlog:
-            return Monitor(addresses, sys.stdout, tty, tlog).run(args.interval, args.duration,
-                                                                 args.wait)
-    return Monitor(addresses, sys.stdout, tty).run(args.interval, args.duration, args.wait)
+    # SIGTERM ends it as Ctrl-C does: the links closed, the tlog flushed (exit 143).
+    with sigterm_raises():
+        if args.tlog is not None:
+            with TlogWriter(args.tlog) as tlog:
+                return Monitor(addresses, sys.stdout, tty, tlog).run(args.interval,
+                                                                     args.duration, args.wait)
+        return Monitor(addresses, sys.stdout, tty).run(args.interval, args.duration, args.wait)
 
 
 if __name__ == "__main__":

@@ -82,3 +82,55 @@ def test_popen_child_dies_with_its_parent_thread_exit(tmp_path):
     left = gone_within(seen, 10.0)
     kill_all(left)
     assert not left
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_monitor_stops_on_a_signal(tmp_path, sig):
+    """gcs_tools.monitor starts no process; a signal ends it at once, its tlog closed."""
+    from tests.helpers.faults import free_port
+
+    tlog = tmp_path / "mon.tlog"
+    proc = _start([sys.executable, "-m", "gcs_tools.monitor", "--vehicle",
+                   f"1=127.0.0.1:{free_port()}", "--wait", "120", "--lines", "--tlog", str(tlog)],
+                  tmp_path)
+    deadline = time.monotonic() + 60
+    while not tlog.exists():  # up, its tlog open
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    code = _stop_and_check(proc, set(), sig, tmp_path)
+    assert time.monotonic() - t0 < 10.0
+    assert code == (128 + signal.SIGTERM if sig == signal.SIGTERM else 0)
+
+
+def _bench_ready(procs) -> bool:
+    return _count(procs, "-m plant_sim") == 1 and _count(procs, "bench.echo_autopilot") == 3
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_bench_leaves_no_process(tmp_path, sig):
+    # a long transport case (the plant with its stand-ins), stopped while it runs
+    proc = _start([sys.executable, "-m", "bench", "--cases", "transport", "--repeat", "1",
+                   "--out", str(tmp_path / "bench.json")], tmp_path)
+    seen = watch_tree(proc, _bench_ready, 90.0)
+    time.sleep(1.0)
+    code = _stop_and_check(proc, seen, sig, tmp_path)
+    if sig == signal.SIGTERM:
+        assert code == 128 + signal.SIGTERM
+    assert not (tmp_path / "bench.json").exists()
+
+
+def _mission_ready(procs) -> bool:
+    return _count(procs, "-m plant_sim") == 1 and _count(procs, "-m autopilot") == 3
+
+
+def test_mission_sigkill_leaves_no_process(tmp_path):
+    """mission.py stops its processes on SIGINT/SIGTERM (tests/tools/test_mission_runner.py);
+    SIGKILLed, its children still go (PR_SET_PDEATHSIG)."""
+    proc = _start([sys.executable, str(ROOT / "gcs_tools" / "mission.py"),
+                   str(SCENARIOS / "paper-fig3.4.yaml"), "--ports", "auto", "--max-speed", "1",
+                   "--no-pin", "--out", str(tmp_path / "run")], tmp_path)
+    seen = watch_tree(proc, _mission_ready, 60.0)
+    time.sleep(1.0)
+    _stop_and_check(proc, seen, signal.SIGKILL, tmp_path)
