@@ -125,12 +125,15 @@ def _mission_ready(procs) -> bool:
     return _count(procs, "-m plant_sim") == 1 and _count(procs, "-m autopilot") == 3
 
 
-def test_mission_sigkill_leaves_no_process(tmp_path):
-    """mission.py stops its processes on SIGINT/SIGTERM (tests/tools/test_mission_runner.py);
-    SIGKILLed, its children still go (PR_SET_PDEATHSIG)."""
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_mission_leaves_no_process(tmp_path, sig):
+    """mission.py stops its processes on SIGTERM; SIGKILLed, its children still go
+    (PR_SET_PDEATHSIG)."""
     proc = _start([sys.executable, str(ROOT / "gcs_tools" / "mission.py"),
                    str(SCENARIOS / "paper-fig3.4.yaml"), "--ports", "auto", "--max-speed", "1",
                    "--no-pin", "--out", str(tmp_path / "run")], tmp_path)
     seen = watch_tree(proc, _mission_ready, 60.0)
     time.sleep(1.0)
-    _stop_and_check(proc, seen, signal.SIGKILL, tmp_path)
+    code = _stop_and_check(proc, seen, sig, tmp_path)
+    if sig == signal.SIGTERM:
+        assert code == 128 + signal.SIGTERM
