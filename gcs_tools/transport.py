@@ -51,6 +51,7 @@ STATUSTEXT_LEN = 50  # bytes of text in one STATUSTEXT
 DEFAULT_TIMEOUT = 1.0  # s to wait for one reply before resending
 DEFAULT_RETRIES = 5  # resends before giving up
 STATUSTEXT_GRACE = 0.3  # s to wait for a STATUSTEXT that explains a refusal
+RECEIVE_BUFFER = 4 << 20  # bytes of socket receive buffer asked for (the kernel may cap it)
 
 
 class LinkError(RuntimeError):
@@ -165,6 +166,10 @@ class MavlinkTransport:
         self.listener_errors = 0
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.settimeout(0.1)
+        # A lockstep run at 50x sends a lot while this process may be descheduled on a busy
+        # machine: a datagram dropped for a full buffer would be a row missing from the report.
+        with contextlib.suppress(OSError):
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         if _is_loopback(host):  # replies only from this machine (an unbound socket: any address)
             self._sock.bind((LOOPBACK_HOST, 0))
         # Robust parsing: garbage becomes BAD_DATA, not an exception. With a signing key
