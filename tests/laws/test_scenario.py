@@ -113,7 +113,15 @@ def _with(path: str, value: Any) -> dict[str, Any]:
     return data
 
 
-DELETE = object()
+class _Delete:
+    """Marks a key to delete; a stable repr keeps the test ids the same in every process
+    (pytest-xdist workers must collect the same ids)."""
+
+    def __repr__(self) -> str:
+        return "DELETE"
+
+
+DELETE = _Delete()
 NAN = float("nan")
 
 BAD: list[tuple[str, Any, str, str]] = [
