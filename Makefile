@@ -5,6 +5,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SCENARIO ?= scenarios/paper-fig3.4.yaml
 OUT ?= runs/demo
+# make test: the suite on both cores (pytest-xdist); PYTEST_ARGS= (empty) runs it in one process.
+PYTEST_ARGS ?= -n 2
 
 .PHONY: setup demo test lint bench clean
 

@@ -84,7 +84,8 @@ def test_command_line_checks(tmp_path: Path) -> None:
     lines = res.stdout.splitlines()
     assert lines[0].startswith("python -m plant_sim --scenario ") and "1=4560" in lines[0]
     assert "--sysid 2 --plant-port 4561 --gcs-port 14541" in lines[2]
-    assert lines[-1].endswith("--no-spawn")
+    assert lines[-1].endswith("--no-spawn --vehicle 1=127.0.0.1:14540 --vehicle 2=127.0.0.1:14541 "
+                              "--vehicle 3=127.0.0.1:14542")
     assert not list(tmp_path.iterdir())  # nothing written, nothing started
     res = run("--help")
     assert "attach mode (--no-spawn)" in res.stdout and "--gcs-out" in res.stdout
