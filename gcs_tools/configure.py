@@ -17,7 +17,8 @@ from gcs_tools.run_options import POLL_PERIOD, RunFailed
 from scenario.model import Scenario
 from scenario.parameters import vehicle_parameters
 
-ARM_RETRY_TIME = 10.0  # wall s to keep retrying an arm refused as temporary
+ARM_RETRY_TIME = 60.0  # wall s to keep retrying an arm refused as temporary (e.g. no state from
+# the plant yet: its start-up, imports and compiled-code cache, took over 10 s on a loaded machine)
 
 log = logging.getLogger("mission")
 
