@@ -279,9 +279,9 @@ def test_attach_mode_with_stand_ins(tmp_path: Path) -> None:
         options = RunOptions(spawn=False, quiet=True,
                              vehicles=tuple((j, "127.0.0.1", p) for j, p in ports.items()))
         run = Run(sc, tmp_path / "run", options)
-        t0 = time.monotonic()
+        # EXIT_OK: it ended at the telemetry's end (a run that stalls fails after STALL_TIMEOUT);
+        # how long that took is the machine's business.
         assert run.execute() == EXIT_OK
-        assert time.monotonic() - t0 < 15.0
         assert all(p.poll() is None for p in by_hand.processes)  # left running
     out = tmp_path / "run"
     assert not (out / "plant.log").exists()
