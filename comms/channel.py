@@ -51,7 +51,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from comms.acoustic.link import AcousticReceivingLink, medium_for
-from comms.acoustic.mac import AlohaSchedule, airtime_of, check_tdma
+from comms.acoustic.mac import AlohaSchedule, AlohaTimes, airtime_of, check_tdma
 from comms.arrivals import SLACK, ExpectedBroadcasts, owed_through
 from comms.config import LinkConfig
 from comms.link_model import BroadcastSchedule, Delivery, LinkStats, ReceivingLink
@@ -147,7 +147,11 @@ class FormationChannel:
         self.step = step
         min_latency = config.airtime if config.range_latency else float(config.latency)
         self.lag = max(min_latency, step)  # comms.arrivals
-        self._expected = ExpectedBroadcasts(config.period, fleet_ids, step)
+        # When each neighbour broadcasts (what a step may owe): its TDMA slot, or its seeded
+        # ALOHA draws, which a receiver replays as it knows the slots.
+        self._expected = (AlohaTimes(config.period, config.seed, fleet_ids, step,
+                                     airtime_of(config)) if config.mac == "aloha"
+                          else ExpectedBroadcasts(config.period, fleet_ids, step))
         self._start: float | None = None  # the first step this channel took
         self._next: dict[int, float] = {}  # sender -> time of the next broadcast owed
         self._given_up: set[int] = set()

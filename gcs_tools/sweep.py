@@ -385,11 +385,13 @@ def _execute(args: argparse.Namespace, specs: Sequence[RunSpec], jobs: list[dict
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
+    from comms.config import ConfigError
     from gcs_tools.sweep_cluster import ClusterError
+    from scenario.loader import read_data
 
-    try:
-        base = yaml.safe_load(args.scenario.read_text()) or {}
-    except (OSError, yaml.YAMLError) as e:
+    try:  # the scenario loader's reading: a binary file is a ConfigError naming it too
+        base = read_data(args.scenario)
+    except ConfigError as e:
         print(f"sweep: cannot read {args.scenario}: {e}", file=sys.stderr)
         return 2
     try:
