@@ -260,7 +260,7 @@ def drive(section: dict, positions: dict[int, tuple[float, float, float]], perio
     net = MemoryNetwork()
     channels = {j: FormationChannel(cfg, j, ids, [i for i in ids if i != j],
                                     net.bus(j, [i for i in ids if i != j]),
-                                    late_tolerance=step) for j in ids}
+                                    step=step) for j in ids}
     n_steps = round(periods * cfg.period / step)
     for k in range(n_steps):
         t = k * step
