@@ -206,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
                 next_beat = wall + 1.0
                 gcs.broadcast(vehicle.heartbeat())
                 gcs.broadcast(vehicle.sys_status())
+                gcs.broadcast(vehicle.extended_sys_state())
                 if not vehicle.running:
                     vehicle.send_position_snapshot()
             if wall >= next_hello:

@@ -80,6 +80,11 @@ class Commands(Protocol):
 
     def param_changed(self, name: str) -> None: ...
 
+    def client_message(self, msg: mavlink2.MAVLink_message) -> tuple[int, str | None] | None:
+        """SET_MODE, MISSION_SET_CURRENT (autopilot.client_requests): a result to acknowledge
+        as MAV_CMD_DO_SET_MODE, or None."""
+        ...
+
     def greeting(self) -> list[mavlink2.MAVLink_message]:
         """What a newly heard ground station gets at once (e.g. the origin, once known)."""
         ...
@@ -139,6 +144,7 @@ class GcsLink:
         self._held_bytes = 0
         self._held_since = 0.0  # wall s of the oldest held frame
         self._last_tick = -math.inf  # wall s of the last send_telemetry
+        self._told_no_streams: set[object] = set()  # addresses told REQUEST_DATA_STREAM is off
 
     # ------------------------------------------------------------------ sending
     def pack(self, msg: Outgoing) -> bytes:
@@ -311,6 +317,8 @@ class GcsLink:
             self._on_command(msg, addr)
         elif mid == M.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN:
             self._on_set_origin(msg)
+        elif mid in _CLIENT_MESSAGES:
+            self._on_client_message(msg, addr)
         else:
             self.mission.handle(msg, addr, self._wall)
 
@@ -376,6 +384,32 @@ class GcsLink:
             addr,
         )
 
+    def announce_param(self, name: str) -> None:
+        """A parameter the vehicle changed on a command (DO_CHANGE_SPEED), to every GCS."""
+        self.broadcast(self._param_value(name))
+
+    def _on_client_message(self, msg: mavlink2.MAVLink_message, addr: object) -> None:
+        if msg.get_msgId() == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
+            if addr not in self._told_no_streams:  # once per address: MAVProxy repeats it
+                if len(self._told_no_streams) >= 4 * MAX_PEERS:
+                    self._told_no_streams.clear()  # bounded, whatever sends it
+                self._told_no_streams.add(addr)
+                self.statustext(M.MAV_SEVERITY_WARNING, "REQUEST_DATA_STREAM ignored: set rates "
+                                "with MAV_CMD_SET_MESSAGE_INTERVAL")
+            return
+        if self.commands is None:
+            return
+        answer = self.commands.client_message(msg)
+        if answer is None:
+            return
+        result, reason = answer
+        if reason:
+            self.statustext(M.MAV_SEVERITY_INFO if result == M.MAV_RESULT_ACCEPTED
+                            else M.MAV_SEVERITY_WARNING, reason)
+        self.send_to(self.mav.command_ack_encode(M.MAV_CMD_DO_SET_MODE, result, 0, 0,
+                                                 msg.get_srcSystem(), msg.get_srcComponent()),
+                     addr)
+
     def _on_set_origin(self, msg: mavlink2.MAVLink_message) -> None:
         if self.commands is None:
             return
@@ -383,6 +417,10 @@ class GcsLink:
                                           msg.altitude * 1e-3)
         if reason:
             self.statustext(M.MAV_SEVERITY_WARNING, f"Origin refused: {reason}")
+
+
+_CLIENT_MESSAGES = (M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_MISSION_SET_CURRENT,
+                    M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM)
 
 
 def _param_name(raw: object) -> str:

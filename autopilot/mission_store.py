@@ -13,7 +13,8 @@ refused upload                                  ``MAV_MISSION_RESULT``
 0 or 1 items (a path needs 2; clear with        ``MAV_MISSION_INVALID``
 ``MISSION_CLEAR_ALL``)
 more than ``MAX_ITEMS`` items                   ``MAV_MISSION_NO_SPACE``
-a command other than ``MAV_CMD_NAV_WAYPOINT``   ``MAV_MISSION_UNSUPPORTED``
+a command other than NAV_WAYPOINT and           ``MAV_MISSION_UNSUPPORTED``
+DO_CHANGE_SPEED
 an unsupported frame                            ``MAV_MISSION_UNSUPPORTED_FRAME``
 x / y / z not finite or out of range            ``MAV_MISSION_INVALID_PARAM5_X`` / ``6_Y`` / ``7``
 a zero-length or vertical segment               ``MAV_MISSION_INVALID``
@@ -37,7 +38,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from comms.mission_item import MissionItem, check_item, encode_item, item_from_message
+from comms.mission_item import MissionItem, check_mission_item, encode_item, item_from_message
 
 M = mavlink2
 UPLOAD_TIMEOUT = 5.0  # wall s without progress before an upload is abandoned
@@ -191,7 +192,7 @@ class MissionServer:
             return
         self._up_int = msg.get_msgId() == M.MAVLINK_MSG_ID_MISSION_ITEM_INT
         item = item_from_message(msg)
-        bad = check_item(item)
+        bad = check_mission_item(item)
         if bad is not None:
             self._up_addr = None
             self._refuse(addr, peer, bad[0], bad[1])
@@ -209,7 +210,7 @@ class MissionServer:
         self.items = items
         self._on_accept(items)
         self._ack(addr, peer, M.MAV_MISSION_ACCEPTED)
-        self._status(M.MAV_SEVERITY_INFO, f"Mission accepted: {len(items)} waypoints")
+        self._status(M.MAV_SEVERITY_INFO, f"Mission accepted: {len(items)} items")
 
     # ------------------------------------------------------------------ download
     def _on_request(self, msg: mavlink2.MAVLink_message, addr: object, peer: tuple[int, int],

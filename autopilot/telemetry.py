@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from autopilot.gcs_link import Outgoing
 from autopilot.navigation import NavState
 from autopilot.path import PathState
+from comms.flight_modes import AUTOPILOT, VEHICLE_TYPE
 from comms.mavframe import Encoder
 from geometry.geodesy import Origin
 from geometry.path import Path
@@ -105,8 +106,7 @@ class StreamScheduler:
 def heartbeat(mav: mavlink2.MAVLink, base_mode: int, custom_mode: int,
               armed: bool) -> mavlink2.MAVLink_heartbeat_message:
     status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-    return mav.heartbeat_encode(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base_mode,
-                                custom_mode, status)
+    return mav.heartbeat_encode(VEHICLE_TYPE, AUTOPILOT, base_mode, custom_mode, status)
 
 
 def sys_status(mav: mavlink2.MAVLink, navigating: bool,
@@ -115,15 +115,16 @@ def sys_status(mav: mavlink2.MAVLink, navigating: bool,
     comes in. ``bad_packets`` goes out as the link's drop count."""
     sensors = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     health = sensors if navigating else 0
-    return mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1,
+    # No battery model: voltage UINT16_MAX, current -1, remaining -1 are the spec's "not sent".
+    return mav.sys_status_encode(sensors, sensors, health, 0, 0xFFFF, -1, -1,
                                  0, bad_packets & 0xFFFF, 0, 0, 0, 0)
 
 
-def mission_current(mav: mavlink2.MAVLink, segment: int, count: int,
+def mission_current(mav: mavlink2.MAVLink, seq: int, count: int,
                     auto: bool) -> mavlink2.MAVLink_message:
-    """The current waypoint: the end of the active segment."""
+    """The current item ``seq``: the waypoint at the end of the active segment."""
     state = M.MISSION_STATE_ACTIVE if auto else M.MISSION_STATE_NOT_STARTED
-    return mav.mission_current_encode(segment + 1, count, state)
+    return mav.mission_current_encode(seq, count, state)
 
 
 def origin_messages(mav: mavlink2.MAVLink, o: Origin) -> list[mavlink2.MAVLink_message]:

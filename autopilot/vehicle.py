@@ -5,10 +5,11 @@ allocation, coordination) to the MAVLink links; it holds no mathematics of its o
 autopilot sees only what a real vehicle would: its sensors (from the plant over MAVLink),
 its nominal model, its parameters and mission (from the GCS) and its neighbours' samples.
 
-Modes (``HEARTBEAT.custom_mode``, ArduSub numbering so MAVProxy and QGroundControl name
-them): MANUAL (19) = idle, propeller stopped and fins centred; AUTO (3) = following the
-mission. ``MAV_CMD_MISSION_START`` (or ``DO_SET_MODE`` AUTO) switches an armed vehicle to
-AUTO; disarming stops the propeller.
+Modes (``HEARTBEAT.custom_mode``, PX4's main/sub modes under ``MAV_AUTOPILOT_PX4``, see
+comms.flight_modes): MANUAL = idle, propeller stopped and fins centred; MISSION ("AUTO" in this
+project's texts) = following the mission. ``MAV_CMD_MISSION_START`` (or a mode request for
+MISSION) switches an armed vehicle to it; disarming stops the propeller. What else clients ask
+(identification, speed changes, the current item...) is autopilot.client_requests.
 
 Bad input: a command whose parameters are not finite or out of their domain is
 refused (``MAV_RESULT_DENIED``) without acting; a sensor sample that is not finite, outside a
@@ -29,13 +30,17 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import telemetry as tm
 from autopilot.allocation import allocate
+from autopilot.client_requests import ClientRequests
+from autopilot.client_requests import command_param as _param
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT, LinkWatch
 from autopilot.formation import Formation
 from autopilot.gcs_link import GcsLink, Outgoing
+from autopilot.mission_plan import MissionPlan, plan_mission, short_segment
 from autopilot.navigation import NavState, nav_from_sensors
 from autopilot.params import ParamStore, cross_track_gains
 from autopilot.path import PathState, PathTracker, path_relative
 from autopilot.telemetry import LINK_STATS, StreamScheduler
+from comms.flight_modes import FlightMode
 from comms.hil import ARMED_AUTO, SensorSample
 from comms.mission_item import MissionItem
 from geometry.geodesy import Origin
@@ -45,8 +50,6 @@ from laws.linkage import validate_speed
 from laws.nominal_model import NominalModel
 
 M = mavlink2
-MODE_AUTO = 3
-MODE_MANUAL = 19
 _BASE = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 STATS_LOG_PERIOD = 30.0  # simulated s between link-statistics lines in the process log
 SENSOR_LIMITS = {"pos": 1e7, "vel": 50.0, "rate": 20.0, "force": 1000.0}
@@ -57,7 +60,7 @@ MAX_TIME_STEP = 1.0  # simulated s: a running vehicle's clock advances by one pe
 MAX_TIME_US = 4_000_000_000_000  # ~46 days: time_boot_ms of the telemetry is a uint32 of ms
 
 
-class Vehicle:
+class Vehicle(ClientRequests):
     """State machine and control step of vehicle ``sysid``."""
 
     def __init__(self, sysid: int, params: ParamStore, model: NominalModel,
@@ -74,7 +77,13 @@ class Vehicle:
         self.armed = False
         self.auto = False
         self.items: list[MissionItem] = []
+        self.plan: MissionPlan | None = None
         self.path: Path | None = None
+        self.start_segment = 0  # MISSION_SET_CURRENT before the start (client_requests)
+        self.mission_speed: float | None = None  # u_d of the mission's DO_CHANGE_SPEED in force
+        self.next_speed_xi = math.inf  # reference position of the next speed change
+        self._speed_table: tuple[list[float], list[float]] = ([], [])
+        self._speed_floor = -math.inf
         self.tracker: PathTracker | None = None
         self.nav: NavState | None = None
         self.pstate: PathState | None = None
@@ -100,7 +109,8 @@ class Vehicle:
         self.model = replace(self.model, U_MIN=p["VEH_UMIN"], U_MAX=p["VEH_UMAX"])
         if self.tracker is not None:
             self.tracker.offset = self.offset
-        self.formation.configure(p.gamma_row(), p["FORM_UD"], p["FORM_A"])
+        u_d = self.mission_speed if self.mission_speed is not None else p["FORM_UD"]
+        self.formation.configure(p.gamma_row(), u_d, p["FORM_A"])
         self._derived_version = p.version
 
     @property
@@ -129,6 +139,9 @@ class Vehicle:
             validate_speed(p["FORM_UD"], p["FORM_A"], p["VEH_UMIN"], p["VEH_UMAX"])
         except ValueError as e:
             return f"speed envelope (3.50): {e}", False
+        speed_problem = self.mission_speed_problem(self.plan)
+        if speed_problem is not None:
+            return speed_problem, False
         if p[f"FORM_G_{self.sysid}"] != 0.0:
             return f"FORM_G_{self.sysid}: a vehicle cannot link to itself (gamma_jj = 0)", False
         los = self.model.los_condition_problem(p["LOS_DELTA"])
@@ -147,6 +160,9 @@ class Vehicle:
         Only the parameters a command reads are checked, and one that is not finite or outside
         its domain refuses the whole command: NaN must never arm, disarm or crash anything.
         """
+        handled = self.client_command(cmd, prm)
+        if handled is not None:
+            return handled
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if _param(prm, 0) not in (0.0, 1.0):
                 return M.MAV_RESULT_DENIED, f"Arm/disarm refused: param1 {_param(prm, 0)} not 0/1"
@@ -156,15 +172,6 @@ class Vehicle:
             if not (math.isfinite(first) and math.isfinite(last)):
                 return M.MAV_RESULT_DENIED, f"Mission start refused: items {first}, {last}"
             return self._start()
-        if cmd == M.MAV_CMD_DO_SET_MODE:
-            mode = _whole(_param(prm, 1), 0, 2**32 - 1)
-            if mode == MODE_AUTO:
-                return self._start()
-            if mode == MODE_MANUAL:
-                self.auto = False
-                return M.MAV_RESULT_ACCEPTED, "mode MANUAL"
-            return (M.MAV_RESULT_UNSUPPORTED,
-                    f"mode {_param(prm, 1)} unsupported (AUTO=3, MANUAL=19)")
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id = _whole(_param(prm, 0), LINK_STATS, 2**24 - 1)
             interval = _param(prm, 1)
@@ -173,7 +180,7 @@ class Vehicle:
                                              f"interval {interval}")
             if self.streams.set_interval_us(msg_id, interval):
                 return M.MAV_RESULT_ACCEPTED, None
-            return M.MAV_RESULT_UNSUPPORTED, f"no stream for message {msg_id}"
+            return self.interval_refusal(msg_id, interval)
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             msg_id = _whole(_param(prm, 0), 0, 2**24 - 1)
             if msg_id is None:
@@ -204,8 +211,26 @@ class Vehicle:
         if self.path is None:
             return M.MAV_RESULT_DENIED, "Mission start refused: no mission"
         self.auto = True
-        self.tracker = PathTracker(self.path, self.offset)
+        self._new_tracker()
         return M.MAV_RESULT_ACCEPTED, "Mission started (AUTO)"
+
+    def _new_tracker(self) -> None:
+        """Fly the path from its current segment (0 unless a GCS set another) with the
+        mission's speeds from there on."""
+        assert self.path is not None
+        self.tracker = PathTracker(self.path, self.offset)
+        self.tracker.reset(min(self.start_segment, len(self.path.segments) - 1))
+        self.mission_speed = None
+        self._refresh_speeds()
+
+    def _refresh_speeds(self) -> None:
+        s_start = [seg.s_start for seg in self.path.segments] if self.path is not None else []
+        self._speed_table = (self.plan.speed_thresholds(s_start) if self.plan is not None
+                             else ([], []))
+        self.update_mission_speed(-math.inf)
+        if self.mission_speed is None:
+            self._derived_version = -1  # back to FORM_UD
+            self._refresh()
 
     def set_origin(self, lat: float, lon: float, alt: float) -> str | None:
         if self.armed:
@@ -219,9 +244,13 @@ class Vehicle:
 
     # ------------------------------------------------------------------ mission
     def validate_mission(self, items: list[MissionItem]) -> str | None:
-        if self.origin is None and any(i.frame != M.MAV_FRAME_LOCAL_NED for i in items):
+        try:
+            plan = plan_mission(items)
+        except ValueError as e:
+            return str(e)
+        if self.origin is None and any(i.frame != M.MAV_FRAME_LOCAL_NED for i in plan.waypoints):
             return "global-frame mission but no origin known yet"
-        points = [i.to_ned(self.origin or Origin(0.0, 0.0)) for i in items]
+        points = [i.to_ned(self.origin or Origin(0.0, 0.0)) for i in plan.waypoints]
         try:
             Path(points)
         except ValueError as e:
@@ -232,25 +261,30 @@ class Vehicle:
         los = self.model.los_condition_problem(self.params["LOS_DELTA"])
         if los is not None:
             return f"LOS_DELTA {los}"
-        return None
+        return short_segment(points, plan) or self.mission_speed_problem(plan)
 
     def mission_accepted(self, items: list[MissionItem]) -> None:
         self.items = list(items)
+        self.start_segment = 0
+        self._speed_floor = -math.inf
         self._rebuild_path()
         if self.auto and self.path is not None:
-            self.tracker = PathTracker(self.path, self.offset)
+            self._new_tracker()
         elif self.path is None:
             self.auto = False
+            self.mission_speed = None
+            self._derived_version = -1
 
     def may_clear(self) -> str | None:
         return "cannot clear the mission while it runs" if self.auto else None
 
     def _rebuild_path(self) -> None:
         if not self.items:
-            self.path = None
+            self.path = self.plan = None
             return
         origin = self.origin or Origin(0.0, 0.0)
-        self.path = Path([i.to_ned(origin) for i in self.items])
+        self.plan = plan_mission(self.items)
+        self.path = Path([i.to_ned(origin) for i in self.plan.waypoints])
 
     # ------------------------------------------------------------------ plant side
     def on_origin(self, lat: float, lon: float, alt: float) -> None:
@@ -287,6 +321,8 @@ class Vehicle:
         self.pstate = ps
         for wp in ps.reached:
             self._on_waypoint_reached(wp)
+        if ps.xi >= self.next_speed_xi:
+            self.update_mission_speed(ps.xi)
         if self.t >= self._next_stats_log:
             self._next_stats_log = self.t + STATS_LOG_PERIOD
             self.formation.log_stats(self.t)
@@ -364,8 +400,9 @@ class Vehicle:
             self.status(f"GCS link lost ({self.t - (gw.last_sim or 0.0):.1f} s sim): {action}",
                         M.MAV_SEVERITY_WARNING)
 
-    def _on_waypoint_reached(self, seq: int) -> None:
-        self.log.info("t=%.2f reached waypoint %d", self.t, seq)
+    def _on_waypoint_reached(self, wp: int) -> None:
+        seq = self.plan.seq_of_waypoint(wp) if self.plan is not None else wp
+        self.log.info("t=%.2f reached waypoint %d (item %d)", self.t, wp, seq)
         if self.gcs is None:
             return
         self.gcs.broadcast(self.gcs.mav.mission_item_reached_encode(seq))
@@ -387,8 +424,8 @@ class Vehicle:
 
     def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
         assert self.gcs is not None
-        return tm.heartbeat(self.gcs.mav, self.mode_flags,
-                            MODE_AUTO if self.auto else MODE_MANUAL, self.armed)
+        mode = FlightMode.MISSION if self.auto else FlightMode.MANUAL
+        return tm.heartbeat(self.gcs.mav, self.mode_flags, mode.custom_mode, self.armed)
 
     def sys_status(self) -> mavlink2.MAVLink_sys_status_message:
         assert self.gcs is not None
@@ -396,8 +433,9 @@ class Vehicle:
 
     def _mission_current(self) -> mavlink2.MAVLink_message:
         assert self.gcs is not None
-        seg = self.pstate.k if self.pstate is not None else 0
-        return tm.mission_current(self.gcs.mav, seg, len(self.items), self.auto)
+        seg = self.tracker.k if self.tracker is not None and self.auto else self.start_segment
+        seq = self.plan.seq_of_waypoint(seg + 1) if self.plan is not None else seg + 1
+        return tm.mission_current(self.gcs.mav, seq, len(self.items), self.auto)
 
     def greeting(self) -> list[mavlink2.MAVLink_message]:
         """GcsLink: a new ground station gets GPS_GLOBAL_ORIGIN and HOME_POSITION at once."""
@@ -474,11 +512,6 @@ class Vehicle:
             return []
         return tm.control_stream(sid, self.t, nav, ps, out, self.path, self.u_c,
                                  self.formation.error, self.formation.link_summary)
-
-
-def _param(prm: tuple[float, ...], k: int) -> float:
-    """Command parameter k (0-based); a short tuple (an in-process caller) reads as 0."""
-    return float(prm[k]) if k < len(prm) else 0.0
 
 
 def _whole(x: float, lo: int, hi: int) -> int | None:

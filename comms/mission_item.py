@@ -53,8 +53,8 @@ MAX_Z = 12000.0  # m: |z| (deeper than any ocean)
 
 @dataclass(frozen=True)
 class MissionItem:
-    """One mission item (a waypoint as uploaded, or as a GCS downloads it): x, y in metres
-    (local frames) or degrees (global), z in metres; param1-4 as sent (unused here)."""
+    """One mission item (as uploaded, and as a GCS downloads it): x, y in metres (local
+    frames) or degrees (global), z in metres; param1-4 as sent (returned on download)."""
 
     seq: int
     frame: int
@@ -111,6 +111,15 @@ def encode_item(mav: mavlink2.MAVLink, target_system: int, target_component: int
     return mav.mission_item_encode(
         target_system, target_component, item.seq, item.frame, item.command, current, 1,
         *item.params, item.x, item.y, item.z, M.MAV_MISSION_TYPE_MISSION)
+
+
+def check_mission_item(item: MissionItem) -> tuple[int, str] | None:
+    """:func:`check_item` for an item of a vehicle's mission, which may also be a
+    ``MAV_CMD_DO_CHANGE_SPEED`` (no position, any frame; autopilot.mission_plan reads and
+    checks its params). Waypoint files and scenario paths hold waypoints only."""
+    if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
+        return None
+    return check_item(item)
 
 
 def check_item(item: MissionItem) -> tuple[int, str] | None:

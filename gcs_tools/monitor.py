@@ -30,13 +30,13 @@ from typing import TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from comms.flight_modes import mode_name
 from gcs_tools.argtypes import positive_float, vehicle_address
 from gcs_tools.client import VehicleLink
 from gcs_tools.ports import LOOPBACK, gcs_port
 from gcs_tools.processes import Terminated, sigterm_raises
 from gcs_tools.tlog import TlogWriter
 
-MODES = {3: "AUTO", 19: "MANUAL"}  # ArduSub custom_mode numbers (autopilot/vehicle.py)
 SILENT_AFTER = 3.0  # wall s without a message before a vehicle is shown as silent
 _PORTS_LINE = re.compile(r"vehicle (\d+) ports: plant \d+, gcs (\d+)")
 
@@ -64,7 +64,7 @@ class View:
         self.last_rx = time.monotonic()
         mtype = msg.get_type()
         if mtype == "HEARTBEAT" and msg.get_srcComponent() == 1:
-            self.mode = MODES.get(msg.custom_mode, str(msg.custom_mode))
+            self.mode = mode_name(msg.custom_mode)
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         elif mtype == "LOCAL_POSITION_NED":
             self.t = msg.time_boot_ms * 1e-3

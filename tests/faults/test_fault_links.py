@@ -15,6 +15,7 @@ import signal
 import time
 
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
+from comms.flight_modes import FlightMode
 from gcs_tools.client import CommandError, VehicleLink
 from tests.helpers.faults import (
     M,
@@ -94,7 +95,8 @@ def test_gcs_loss_continues_the_mission_and_plant_loss_disarms(tmp_path):
                 outage_wall = float(text.split("sim, ")[1].split(" s wall")[0])
                 assert outage_sim >= GCS_TIMEOUT and outage_wall >= GCS_MIN_WALL, text
                 hb = link.last_heartbeat
-                assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == 3
+                assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+                assert hb.custom_mode == FlightMode.MISSION.custom_mode
                 t, east = _position(link)
                 assert t > before[j][0] + GCS_TIMEOUT and east > before[j][1] + 2.0 * 10.0
             for j in IDS:

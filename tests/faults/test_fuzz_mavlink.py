@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from comms.mavudp import new_mavlink, parse_datagram
+from comms.flight_modes import FlightMode
 from gcs_tools.analysis import load_tracks
 from gcs_tools.client import VehicleLink
 from gcs_tools.tlog import TlogWriter
@@ -111,7 +112,8 @@ def test_fuzz_at_the_gcs_and_plant_ports_during_a_run(tmp_path):
         if msg.get_type() == "HEARTBEAT":
             started |= (msg.base_mode & ARMED_AUTO) == ARMED_AUTO
             if started:
-                assert (msg.base_mode & ARMED_AUTO) == ARMED_AUTO and msg.custom_mode == 3
+                assert (msg.base_mode & ARMED_AUTO) == ARMED_AUTO
+                assert msg.custom_mode == FlightMode.MISSION.custom_mode
         elif msg.param_id in EXPECTED:
             assert msg.param_value == EXPECTED[msg.param_id], msg
     assert started

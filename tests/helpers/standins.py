@@ -22,6 +22,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from comms.flight_modes import AUTOPILOT, VEHICLE_TYPE, FlightMode
 from gcs_tools.transport import GCS_COMPID, GCS_SYSID
 
 STANDINS = Path(__file__).resolve()
@@ -84,10 +85,10 @@ class FakeVehicle:
             if self.gcs is not None and time.monotonic() - last_hb > 0.2:
                 last_hb = time.monotonic()
                 base = M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
-                mode = 3 if self.started else 19  # ArduSub AUTO / MANUAL
+                mode = (FlightMode.MISSION if self.started else FlightMode.MANUAL).custom_mode
                 self.send(
                     self.mav.heartbeat_encode(
-                        M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base, mode,
+                        VEHICLE_TYPE, AUTOPILOT, base, mode,
                         M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY,
                     )
                 )  # fmt: skip

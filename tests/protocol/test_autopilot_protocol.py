@@ -153,8 +153,8 @@ def gcs(vehicle) -> Gcs:
 def test_heartbeat_identifies_a_submarine(gcs):
     hb = gcs.recv("HEARTBEAT", timeout=3.0)
     assert hb is not None and hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
-    assert hb.type == M.MAV_TYPE_SUBMARINE and hb.autopilot == M.MAV_AUTOPILOT_GENERIC
-    assert hb.custom_mode == 19  # MANUAL (ArduSub numbering) while idle
+    assert hb.type == M.MAV_TYPE_SUBMARINE and hb.autopilot == M.MAV_AUTOPILOT_PX4
+    assert hb.custom_mode == 1 << 16  # MANUAL (PX4 main mode 1) while idle
 
 
 def test_origin_from_the_plant_is_reported(gcs):

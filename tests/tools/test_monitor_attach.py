@@ -95,7 +95,7 @@ def test_monitor_watches_a_realtime_run_without_disturbing_it(tmp_path: Path) ->
     for line in mon.stdout.splitlines():
         cells = line.split()
         if len(cells) == 20 and cells[1] in ("1", "2"):  # wall time, then the table row
-            assert cells[2] == "AUTO" and cells[3] == "yes", line
+            assert cells[2] == "MISSION" and cells[3] == "yes", line
             blocks[int(cells[1])].append(float(cells[4]))
     for times in blocks.values():
         assert len(times) >= 2, mon.stdout

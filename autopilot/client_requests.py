@@ -1,0 +1,203 @@
+"""What MAVLink clients (QGroundControl, MAVSDK, MAVProxy, planners) ask of a vehicle beyond
+arming and starting (issue 15), as a mixin of :class:`autopilot.vehicle.Vehicle`.
+
+Commands (``COMMAND_LONG`` or ``COMMAND_INT``, answered with ``COMMAND_ACK``):
+
+=====================================  ========================================================
+``MAV_CMD_REQUEST_MESSAGE``            also AUTOPILOT_VERSION (148) and EXTENDED_SYS_STATE (245)
+``REQUEST_AUTOPILOT_CAPABILITIES``     AUTOPILOT_VERSION (autopilot.identity)
+``MAV_CMD_GET_HOME_POSITION``          HOME_POSITION (the scenario's origin, once known)
+``MAV_CMD_DO_SET_MODE``                MISSION / MANUAL (comms.flight_modes)
+``MAV_CMD_DO_CHANGE_SPEED``            param2 m/s (-1 none): sets FORM_UD, checked against (3.50)
+``MAV_CMD_DO_SET_MISSION_CURRENT``     param1 = item seq (autopilot.mission_plan)
+``MAV_CMD_SET_MESSAGE_INTERVAL``       a refusal names the message and says why
+=====================================  ========================================================
+
+Messages: ``SET_MODE`` (11, the legacy mode request: answered with a COMMAND_ACK for
+``MAV_CMD_DO_SET_MODE``, as PX4 and ArduPilot do); ``MISSION_SET_CURRENT`` (answered with
+``MISSION_CURRENT``); ``REQUEST_DATA_STREAM`` (66, ArduPilot's stream rates) is refused visibly: a
+``STATUSTEXT`` to that ground station, once per address, that names ``SET_MESSAGE_INTERVAL``
+(PX4 ignores it silently; its groups do not match this vehicle's streams).
+
+Current item, for the formation: every vehicle's tracker jumps to the segment of the item (its
+reference point follows that segment from where it is now: xi = S_k + x_p), and the along-path
+positions the vehicles exchange are then all measured on the new segment. So the ground station
+must send it to every vehicle of the formation (as it uploads one mission to all), e.g. one
+``MISSION_SET_CURRENT`` per vehicle; a vehicle that jumps alone looks, to its neighbours, far
+ahead or behind, and the coordination law (3.51) slows or hurries them by at most ``FORM_A``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from autopilot import identity
+from autopilot.mission_plan import SPEED_NO_CHANGE, MissionPlan, speed_at
+from comms.flight_modes import FlightMode, requested_mode, split_custom_mode
+from laws.linkage import validate_speed
+
+if TYPE_CHECKING:
+    from autopilot.vehicle import Vehicle
+
+M = mavlink2
+Result = tuple[int, str | None]
+WALL_RATE_MESSAGES = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS,
+                      M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+"""Sent once a wall second whatever the clock does (they tell a GCS the link is alive)."""
+
+
+def message_name(msg_id: int) -> str:
+    cls = M.mavlink_map.get(msg_id)
+    return f"{cls.msgname} ({msg_id})" if cls is not None else f"message {msg_id}"
+
+
+class ClientRequests:
+    """Vehicle mixin: the commands and messages of the table above."""
+
+    def client_command(self: Vehicle, cmd: int, prm: tuple[float, ...]) -> Result | None:
+        """The result of a command this mixin handles, None for the vehicle's own."""
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE and _param(prm, 0) in (
+                M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
+            return self._send_identity(int(_param(prm, 0)))
+        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            if _param(prm, 0) != 1.0:
+                return M.MAV_RESULT_DENIED, "capabilities request: param1 must be 1"
+            return self._send_identity(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if cmd == M.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(M.MAVLINK_MSG_ID_HOME_POSITION)
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            return self.set_mode(_param(prm, 0), _param(prm, 1), _param(prm, 2))
+        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            return self.change_speed(_param(prm, 0), _param(prm, 1))
+        if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            return self.set_current(_param(prm, 0))
+        return None
+
+    def client_message(self: Vehicle, msg: mavlink2.MAVLink_message) -> Result | None:
+        """SET_MODE / MISSION_SET_CURRENT: the result to acknowledge (SET_MODE only)."""
+        mid = msg.get_msgId()
+        if mid == M.MAVLINK_MSG_ID_SET_MODE:
+            main, sub = split_custom_mode(msg.custom_mode)
+            return self.set_mode(float(msg.base_mode), float(main), float(sub))
+        if mid == M.MAVLINK_MSG_ID_MISSION_SET_CURRENT:
+            result, reason = self.set_current(float(msg.seq))
+            if reason:
+                self.status(reason, M.MAV_SEVERITY_INFO if result == M.MAV_RESULT_ACCEPTED
+                            else M.MAV_SEVERITY_WARNING)
+        return None
+
+    # ------------------------------------------------------------------ modes
+    def set_mode(self: Vehicle, base: float, main: float, sub: float) -> Result:
+        mode = requested_mode(base, main, sub)
+        if isinstance(mode, str):
+            return M.MAV_RESULT_DENIED if "whole" in mode else M.MAV_RESULT_UNSUPPORTED, \
+                f"Mode refused: {mode}"
+        if mode is FlightMode.MISSION:
+            if self.auto:
+                return M.MAV_RESULT_ACCEPTED, None  # flying the mission already: no restart
+            return self._start()
+        self.auto = False
+        return M.MAV_RESULT_ACCEPTED, "mode MANUAL"
+
+    # ------------------------------------------------------------------ speed
+    def change_speed(self: Vehicle, kind: float, speed: float) -> Result:
+        if kind not in (0.0, 1.0) or not math.isfinite(speed):
+            return M.MAV_RESULT_DENIED, (f"Speed change refused: type {kind:g}, speed {speed:g} "
+                                         "(type 0 or 1, speed in m/s)")
+        if speed == SPEED_NO_CHANGE:
+            return M.MAV_RESULT_ACCEPTED, None
+        p = self.params
+        try:
+            validate_speed(speed, p["FORM_A"], p["VEH_UMIN"], p["VEH_UMAX"])
+        except ValueError as e:
+            return M.MAV_RESULT_DENIED, f"Speed change refused: {e}"
+        reason = p.set("FORM_UD", speed)
+        if reason is not None:
+            return M.MAV_RESULT_DENIED, f"Speed change refused: {reason}"
+        self.mission_speed = None  # the command holds until the next speed item is reached
+        self._refresh()
+        if self.gcs is not None:
+            self.gcs.announce_param("FORM_UD")
+        return M.MAV_RESULT_ACCEPTED, f"FORM_UD = {speed:g} m/s"
+
+    def mission_speed_problem(self: Vehicle, plan: MissionPlan | None) -> str | None:
+        """Why a DO_CHANGE_SPEED of ``plan`` breaks (3.50) with the parameters now, or None."""
+        if plan is None:
+            return None
+        p = self.params
+        for k, speed in plan.speeds:
+            try:
+                validate_speed(speed, p["FORM_A"], p["VEH_UMIN"], p["VEH_UMAX"])
+            except ValueError as e:
+                return f"mission speed for segment {k}: {e}"
+        return None
+
+    def update_mission_speed(self: Vehicle, xi: float) -> None:
+        """Apply the mission's u_d at reference position ``xi`` (called once it passes the next
+        threshold, and at a start or a jump)."""
+        thresholds, speeds = self._speed_table
+        xi = max(xi, self._speed_floor)
+        speed = speed_at(thresholds, speeds, xi)
+        i = next((n for n, s in enumerate(thresholds) if s > xi), None)
+        self.next_speed_xi = thresholds[i] if i is not None else math.inf
+        if speed is not None and speed != self.mission_speed:
+            self.mission_speed = speed
+            p = self.params
+            self.formation.configure(p.gamma_row(), speed, p["FORM_A"])
+            self.status(f"u_d = {speed:g} m/s (mission)")
+
+    # ------------------------------------------------------------------ current item
+    def set_current(self: Vehicle, seq_f: float) -> Result:
+        if self.plan is None or self.path is None:
+            return M.MAV_RESULT_DENIED, "Set current refused: no mission"
+        seq = int(seq_f) if math.isfinite(seq_f) and seq_f == int(seq_f) else -1
+        k = self.plan.segment_of_seq(seq)
+        if k is None:
+            return M.MAV_RESULT_DENIED, (f"Set current refused: item {seq_f:g} not in "
+                                         f"0..{self.plan.n_items - 1}")
+        self.start_segment = k
+        self._speed_floor = self.path.segments[k].s_start if k > 0 else -math.inf
+        if self.tracker is not None and self.auto:
+            self.tracker.reset(k)
+            self.update_mission_speed(-math.inf)
+        if self.gcs is not None:
+            self.gcs.broadcast(self._mission_current())
+        return M.MAV_RESULT_ACCEPTED, f"Current item {seq}: segment {k}"
+
+    # ------------------------------------------------------------------ identity
+    def _send_identity(self: Vehicle, msg_id: int) -> Result:
+        if self.gcs is None:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED, None
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            msg = identity.autopilot_version(self.gcs.mav, self.sysid)
+        else:
+            msg = self.extended_sys_state()
+        self.gcs.broadcast(msg)
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def extended_sys_state(self: Vehicle) -> mavlink2.MAVLink_message:
+        assert self.gcs is not None
+        return identity.extended_sys_state(self.gcs.mav, self.armed)
+
+    def interval_refusal(self: Vehicle, msg_id: int, interval_us: float) -> Result:
+        """SET_MESSAGE_INTERVAL for a message that has no settable stream."""
+        name = message_name(msg_id)
+        if msg_id in WALL_RATE_MESSAGES:
+            if interval_us in (0.0, 1e6):
+                return M.MAV_RESULT_ACCEPTED, None  # what it is already
+            return M.MAV_RESULT_DENIED, f"{name}: fixed at 1 Hz of wall time"
+        if msg_id in M.mavlink_map:
+            return M.MAV_RESULT_UNSUPPORTED, (f"{name}: no stream (sent on request or on events; "
+                                              "MAV_CMD_REQUEST_MESSAGE)")
+        return M.MAV_RESULT_UNSUPPORTED, f"{name}: not a MAVLink message this vehicle sends"
+
+
+def command_param(prm: tuple[float, ...], k: int) -> float:
+    """Command parameter k (0-based); a short tuple (an in-process caller) reads as 0."""
+    return float(prm[k]) if k < len(prm) else 0.0
+
+
+_param = command_param
