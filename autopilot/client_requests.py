@@ -30,7 +30,6 @@ ahead or behind, and the coordination law (3.51) slows or hurries them by at mos
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -38,9 +37,6 @@ from autopilot import identity
 from autopilot.mission_plan import SPEED_NO_CHANGE, MissionPlan, speed_at
 from comms.flight_modes import FlightMode, requested_mode, split_custom_mode
 from laws.linkage import validate_speed
-
-if TYPE_CHECKING:
-    from autopilot.vehicle import Vehicle
 
 M = mavlink2
 Result = tuple[int, str | None]
@@ -55,9 +51,12 @@ def message_name(msg_id: int) -> str:
 
 
 class ClientRequests:
-    """Vehicle mixin: the commands and messages of the table above."""
+    """Vehicle mixin: the commands and messages of the table above. It uses the vehicle's
+    state (``params``, ``gcs``, ``plan``, ``path``, ``tracker``, ``auto``, ``armed``,
+    ``formation``, the mission-speed fields) and its ``_start``, ``_refresh``, ``status``,
+    ``_request_message`` and ``_mission_current`` (autopilot.vehicle)."""
 
-    def client_command(self: Vehicle, cmd: int, prm: tuple[float, ...]) -> Result | None:
+    def client_command(self, cmd: int, prm: tuple[float, ...]) -> Result | None:
         """The result of a command this mixin handles, None for the vehicle's own."""
         if cmd == M.MAV_CMD_REQUEST_MESSAGE and _param(prm, 0) in (
                 M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
@@ -76,7 +75,7 @@ class ClientRequests:
             return self.set_current(_param(prm, 0))
         return None
 
-    def client_message(self: Vehicle, msg: mavlink2.MAVLink_message) -> Result | None:
+    def client_message(self, msg: mavlink2.MAVLink_message) -> Result | None:
         """SET_MODE / MISSION_SET_CURRENT: the result to acknowledge (SET_MODE only)."""
         mid = msg.get_msgId()
         if mid == M.MAVLINK_MSG_ID_SET_MODE:
@@ -90,7 +89,7 @@ class ClientRequests:
         return None
 
     # ------------------------------------------------------------------ modes
-    def set_mode(self: Vehicle, base: float, main: float, sub: float) -> Result:
+    def set_mode(self, base: float, main: float, sub: float) -> Result:
         mode = requested_mode(base, main, sub)
         if isinstance(mode, str):
             return M.MAV_RESULT_DENIED if "whole" in mode else M.MAV_RESULT_UNSUPPORTED, \
@@ -103,7 +102,7 @@ class ClientRequests:
         return M.MAV_RESULT_ACCEPTED, "mode MANUAL"
 
     # ------------------------------------------------------------------ speed
-    def change_speed(self: Vehicle, kind: float, speed: float) -> Result:
+    def change_speed(self, kind: float, speed: float) -> Result:
         if kind not in (0.0, 1.0) or not math.isfinite(speed):
             return M.MAV_RESULT_DENIED, (f"Speed change refused: type {kind:g}, speed {speed:g} "
                                          "(type 0 or 1, speed in m/s)")
@@ -123,7 +122,7 @@ class ClientRequests:
             self.gcs.announce_param("FORM_UD")
         return M.MAV_RESULT_ACCEPTED, f"FORM_UD = {speed:g} m/s"
 
-    def mission_speed_problem(self: Vehicle, plan: MissionPlan | None) -> str | None:
+    def mission_speed_problem(self, plan: MissionPlan | None) -> str | None:
         """Why a DO_CHANGE_SPEED of ``plan`` breaks (3.50) with the parameters now, or None."""
         if plan is None:
             return None
@@ -135,7 +134,7 @@ class ClientRequests:
                 return f"mission speed for segment {k}: {e}"
         return None
 
-    def update_mission_speed(self: Vehicle, xi: float) -> None:
+    def update_mission_speed(self, xi: float) -> None:
         """Apply the mission's u_d at reference position ``xi`` (called once it passes the next
         threshold, and at a start or a jump)."""
         thresholds, speeds = self._speed_table
@@ -150,7 +149,7 @@ class ClientRequests:
             self.status(f"u_d = {speed:g} m/s (mission)")
 
     # ------------------------------------------------------------------ current item
-    def set_current(self: Vehicle, seq_f: float) -> Result:
+    def set_current(self, seq_f: float) -> Result:
         if self.plan is None or self.path is None:
             return M.MAV_RESULT_DENIED, "Set current refused: no mission"
         seq = int(seq_f) if math.isfinite(seq_f) and seq_f == int(seq_f) else -1
@@ -168,7 +167,7 @@ class ClientRequests:
         return M.MAV_RESULT_ACCEPTED, f"Current item {seq}: segment {k}"
 
     # ------------------------------------------------------------------ identity
-    def _send_identity(self: Vehicle, msg_id: int) -> Result:
+    def _send_identity(self, msg_id: int) -> Result:
         if self.gcs is None:
             return M.MAV_RESULT_TEMPORARILY_REJECTED, None
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -178,11 +177,11 @@ class ClientRequests:
         self.gcs.broadcast(msg)
         return M.MAV_RESULT_ACCEPTED, None
 
-    def extended_sys_state(self: Vehicle) -> mavlink2.MAVLink_message:
+    def extended_sys_state(self) -> mavlink2.MAVLink_message:
         assert self.gcs is not None
         return identity.extended_sys_state(self.gcs.mav, self.armed)
 
-    def interval_refusal(self: Vehicle, msg_id: int, interval_us: float) -> Result:
+    def interval_refusal(self, msg_id: int, interval_us: float) -> Result:
         """SET_MESSAGE_INTERVAL for a message that has no settable stream."""
         name = message_name(msg_id)
         if msg_id in WALL_RATE_MESSAGES:

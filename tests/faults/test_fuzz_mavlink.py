@@ -21,8 +21,8 @@ import time
 import numpy as np
 import pytest
 
-from comms.mavudp import new_mavlink, parse_datagram
 from comms.flight_modes import FlightMode
+from comms.mavudp import new_mavlink, parse_datagram
 from gcs_tools.analysis import load_tracks
 from gcs_tools.client import VehicleLink
 from gcs_tools.tlog import TlogWriter

@@ -21,9 +21,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from comms.flight_modes import FlightMode
-from tests.protocol.test_autopilot_protocol import ORIGIN, Gcs, _local, gcs, vehicle  # noqa: F401
+from tests.protocol import test_autopilot_protocol as proto
+from tests.protocol.test_autopilot_protocol import ORIGIN, Gcs, _local
 
 SPEED = M.MAV_CMD_DO_CHANGE_SPEED
+vehicle = proto.vehicle  # the same plant and autopilots (a module of their own here)
+gcs = proto.gcs
 
 
 def _command_int(g: Gcs, cmd: int, *p: float) -> int | None:
