@@ -66,6 +66,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--gcs-bind", default="127.0.0.1",
                     help="address to bind the GCS port on (default loopback only)")
     ap.add_argument("--gcs-port", type=int, help="GCS UDP port to bind (default 14540+J-1)")
+    ap.add_argument("--gcs-out", metavar="HOST:PORT",
+                    help="also send the telemetry to this ground station from the start, as PX4's "
+                    "SITL does to QGroundControl's UDP 14550 (it answers to the GCS port)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="start with parameter NAME at VALUE instead of its default, checked as a "
+                    "PARAM_SET is (repeatable; gcs_tools.fleet presets the scenario's this way)")
     ap.add_argument("--comms", metavar="FILE",
                     help="scenario YAML whose 'comms' section configures the simulated "
                     "inter-vehicle link (default: a perfect link, 0.1 s period)")
@@ -128,9 +134,38 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error(f"--comms {args.comms}: {e}")
     if not 1 <= args.sysid <= MAX_VEHICLES:
         ap.error(f"--sysid must be in 1..{MAX_VEHICLES}, got {args.sysid}")
+    try:
+        args.params = preset_params(args.param)
+        args.gcs_out = parse_address(args.gcs_out) if args.gcs_out else None
+    except ValueError as e:
+        ap.error(str(e))
     args.plant_port = args.plant_port or PLANT_BASE_PORT + args.sysid - 1
     args.gcs_port = args.gcs_port or GCS_BASE_PORT + args.sysid - 1
     return args
+
+
+def preset_params(items: list[str]) -> ParamStore:
+    """The parameter table with NAME=VALUE items applied in order; ValueError naming the item."""
+    store = ParamStore()
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        reason = (store.set(name.strip(), number) if sep and math.isfinite(number)
+                  else "expected NAME=VALUE with a finite number")
+        if reason is not None:
+            raise ValueError(f"--param {item}: {reason}")
+    return store
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``udpout:HOST:PORT``) -> (host, port); ValueError if malformed."""
+    host, sep, port = text.removeprefix("udpout:").rpartition(":")
+    if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+        raise ValueError(f"--gcs-out: expected HOST:PORT, e.g. 127.0.0.1:14550, got {text!r}")
+    return host, int(port)
 
 
 class _Stop:
@@ -161,8 +196,9 @@ def run(args: argparse.Namespace) -> int:
     gcs_sock.setblocking(False)
 
     with Formation.open(args, log) as formation:
-        params = ParamStore()
+        params = args.params
         vehicle = Vehicle(args.sysid, params, args.model, formation, log, args.plant_timeout)
+        vehicle.param_changed("--param")  # preset linkage weights: the row is published now
 
         def mission_factory(link: GcsLink) -> MissionServer:
             return MissionServer(link.mav, link.send_to, link.statustext,
@@ -172,6 +208,8 @@ def run(args: argparse.Namespace) -> int:
         gcs = GcsLink(args.sysid, gcs_sock, params, mission_factory, log, key=args.key)
         gcs.commands = vehicle
         vehicle.gcs = gcs
+        if args.gcs_out is not None:
+            gcs.add_static_peer(args.gcs_out)
         mav = hil.new_mavlink(args.sysid, hil.AUTOPILOT_COMPID)  # slow-path parser
         framer = hil.Framer(args.sysid, hil.AUTOPILOT_COMPID)
         assembler = hil.SensorAssembler()

@@ -271,7 +271,14 @@ class GcsLink:
             if wall - seen > PEER_TIMEOUT:
                 del self.peers[addr]
 
+    def add_static_peer(self, addr: object) -> None:
+        """A ground station that gets the telemetry from the start and is never dropped
+        (``--gcs-out``: QGroundControl waiting on UDP 14550 for a vehicle to speak first)."""
+        self.peers[addr] = math.inf
+
     def _add_peer(self, addr: object, wall: float) -> None:
+        if self.peers.get(addr) == math.inf:
+            return  # a static peer stays one
         new = addr not in self.peers
         if new and len(self.peers) >= MAX_PEERS:
             del self.peers[min(self.peers, key=self.peers.__getitem__)]

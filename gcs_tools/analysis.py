@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.tlog import read_tlog
+from gcs_tools.tlog import read_tlog_wall
 from geometry.path import Path, cross_track_errors
 from scenario.model import Scenario
 
@@ -141,7 +141,7 @@ def _read(tlog: str) -> tuple[dict[int, _Raw], list[tuple[float, int, int, str]]
     raw: dict[int, _Raw] = {}
     texts: list[tuple[float, int, int, str]] = []
     first = last = math.nan
-    for wall, m in read_tlog(tlog, _IDS):
+    for _, wall, m in read_tlog_wall(tlog, _IDS):
         if math.isnan(first):
             first = wall
         last = wall

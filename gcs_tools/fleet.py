@@ -2,16 +2,24 @@
 mission.py starts them, but nothing else: no upload, no arming, no recording.
 
 For a ground station of your own (``gcs_tools/mission.py SCENARIO --no-spawn``, MAVProxy,
-QGroundControl, a pymavlink script): it prints each vehicle's GCS address and the matching
-``mission.py --no-spawn`` command, then waits until the plant exits (at the scenario's
-duration once every vehicle is armed and in AUTO), Ctrl-C or SIGTERM, and stops every process
-it started (each also dies with it if it is killed: gcs_tools.processes). The process logs go
-to ``--out`` (default: a temporary folder, kept).
+QGroundControl, MAVSDK, a pymavlink script): it prints each vehicle's GCS address and the
+matching ``mission.py --no-spawn`` command, then waits until the plant exits (at the scenario's
+duration once every vehicle is armed and in MISSION mode), Ctrl-C or SIGTERM, and stops every
+process it started (each also dies with it if it is killed: gcs_tools.processes). The process
+logs go to ``--out`` (default: a temporary folder, kept).
+
+Each autopilot starts with every parameter the scenario sets (offset FORM_DX/DY/DZ, FORM_UD,
+FORM_A, the linkage weights FORM_G_<i>, the controller gains, the speed envelope), the values
+mission.py would upload (scenario.parameters.vehicle_parameters), so a ground station only
+uploads the mission, arms and starts; ``--bare`` starts them with the autopilot's defaults
+(FORM_G_* = 0: a GCS must then set the formation itself). The mission is the ground station's:
+the same one to every vehicle (the formation's reference path).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import tempfile
@@ -21,7 +29,7 @@ from pathlib import Path
 from types import TracebackType
 
 from comms.config import ConfigError
-from gcs_tools.argtypes import positive_float
+from gcs_tools.argtypes import positive_float, udpout
 from gcs_tools.launch import REPO_ROOT, Launcher, child_env
 from gcs_tools.ports import LOOPBACK, PortMode, VehiclePorts, plan_ports
 from gcs_tools.processes import (
@@ -34,6 +42,8 @@ from gcs_tools.processes import (
 from gcs_tools.run_options import RunOptions
 from scenario.loader import load_scenario
 from scenario.model import Scenario
+from scenario.parameters import vehicle_parameters
+from scenario.writer import write_scenario
 
 
 class Fleet:
@@ -41,11 +51,21 @@ class Fleet:
 
     def __init__(self, scenario_file: Path, out_dir: Path, ports: PortMode = "contract",
                  realtime: bool = False, speed: float | None = None,
-                 fleet: str | None = None) -> None:
+                 fleet: str | None = None, *, duration: float | None = None,
+                 max_speed: float | None = None, bare: bool = False, bind: str = LOOPBACK,
+                 gcs_out: tuple[str, int] | None = None) -> None:
+        """``duration`` overrides the scenario's (the resolved scenario is then written to
+        ``out_dir``); ``bare``: no parameter presets; ``bind``: the address the autopilots'
+        GCS ports bind; ``gcs_out``: every autopilot also sends to that ground station."""
         self.scenario_file = Path(scenario_file).resolve()
         self.scenario: Scenario = load_scenario(self.scenario_file)
         self.out_dir = Path(out_dir)
-        self.options = RunOptions(ports=ports, realtime=realtime, speed=speed)
+        if duration is not None:
+            self.scenario = dataclasses.replace(self.scenario, duration=duration)
+            self.scenario_file = (self.out_dir / "scenario.yaml").absolute()
+        self.options = RunOptions(ports=ports, realtime=realtime, speed=speed,
+                                  max_speed=max_speed, duration=duration)
+        self.bare, self.bind, self.gcs_out = bare, bind, gcs_out
         self.fleet = fleet or f"{self.scenario.name}-fleet"
         self.ports: dict[int, VehiclePorts] = plan_ports(self.scenario.ids, ports)
         self.procs = ProcessGroup(self.out_dir, cwd=self.out_dir, env=child_env())
@@ -54,16 +74,20 @@ class Fleet:
     @property
     def gcs(self) -> dict[int, tuple[str, int]]:
         """Each vehicle's GCS address."""
-        return {j: (LOOPBACK, p.gcs) for j, p in self.ports.items()}
+        return {j: (self.bind, p.gcs) for j, p in self.ports.items()}
 
     def start(self) -> Fleet:
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.options.duration is not None:
+            write_scenario(self.scenario, self.scenario_file)
         launcher = Launcher()
         self.plant = self.procs.start(
             "plant", launcher.plant(self.scenario_file, self.ports, self.options))
         for j in self.scenario.ids:
+            params = () if self.bare else vehicle_parameters(self.scenario, j)
             argv = launcher.autopilot(j, self.scenario_file, self.ports, self.fleet,
-                                      self.options, self.scenario.nominal)
+                                      self.options, self.scenario.nominal, params,
+                                      gcs_bind=self.bind, gcs_out=self.gcs_out)
             self.procs.start(f"autopilot-{j}", argv)
         return self
 
@@ -97,22 +121,64 @@ class Fleet:
         return argv
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+EPILOG = """\
+what a ground station does with the vehicles (README, "Your own ground station"):
+  1. send a HEARTBEAT (MAV_TYPE_GCS) to each vehicle's GCS port: a vehicle answers whoever
+     sends to it, and streams its telemetry to every station that sends heartbeats;
+  2. upload the mission (the same to every vehicle: the formation's reference path;
+     MISSION_ITEM_INT LOCAL_NED x/y are metres x 1e4);
+  3. arm (MAV_CMD_COMPONENT_ARM_DISARM), then start: MAV_CMD_MISSION_START or the MISSION
+     mode (PX4 main mode 4, sub mode 4: MAVSDK start_mission(), pymavlink set_mode('MISSION'));
+  4. the simulated clock starts once every vehicle is armed and in MISSION mode, and the plant
+     exits at the duration; this command then stops everything and exits 0.
+Identity: MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_PX4 (PX4's mode numbers), MAVLink 2.
+QGroundControl: --gcs-out udpout:127.0.0.1:14550 makes every vehicle send to QGC's default UDP
+port, where it finds them by itself (use --bind 0.0.0.0 and QGC's host for another machine).
+"""
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="python -m gcs_tools.fleet",
-        description="Start the plant and the autopilots of a scenario for another ground "
-        "station (nothing is uploaded or armed); stop them on Ctrl-C.",
+        description="Start the plant and one autopilot per vehicle of SCENARIO for a ground "
+        "station of your own (MAVProxy, QGroundControl, MAVSDK, pymavlink): the autopilots "
+        "start with the scenario's parameters; nothing is uploaded or armed. Prints each "
+        "vehicle's GCS address; stops everything when the plant ends or on Ctrl-C.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("scenario", type=Path)
-    ap.add_argument("--out", type=Path, help="folder for the process logs")
-    ap.add_argument("--ports", choices=("contract", "auto"), default="contract")
-    ap.add_argument("--realtime", action="store_true")
+    ap.add_argument("scenario", type=Path, help="scenario YAML (scenarios/paper-fig3.4.yaml)")
+    ap.add_argument("--out", type=Path, help="folder for the process logs (default: a new "
+                    "temporary folder, kept)")
+    ap.add_argument("--ports", choices=("contract", "auto"), default="contract",
+                    help="contract: vehicle J's GCS port is 14540+J-1 (the plant's 4560+J-1); "
+                    "auto: free ports, printed (several fleets on one machine)")
+    ap.add_argument("--duration", type=positive_float, metavar="S",
+                    help="override the scenario's duration (simulated s after the start)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="pace the simulated clock to the wall clock (default: lockstep, as "
+                    "fast as the machine allows)")
     ap.add_argument("--speed", type=positive_float, help="real-time factor (implies --realtime)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--max-speed", type=positive_float, metavar="X",
+                    help="lockstep, but at most X times real time (e.g. 1 to watch a run)")
+    ap.add_argument("--bare", action="store_true",
+                    help="start the autopilots with their default parameters, not the "
+                    "scenario's (FORM_G_* = 0: your ground station sets the formation)")
+    ap.add_argument("--bind", default=LOOPBACK, metavar="ADDRESS",
+                    help="address the autopilots' GCS ports bind (default 127.0.0.1; 0.0.0.0 "
+                    "for a ground station on another machine)")
+    ap.add_argument("--gcs-out", type=udpout, metavar="udpout:HOST:PORT",
+                    help="every autopilot also sends its telemetry to this address from the "
+                    "start, as PX4's SITL does (QGroundControl: udpout:127.0.0.1:14550)")
+    return ap.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="fleet-"))
     try:
         fleet = Fleet(args.scenario, out, args.ports, args.realtime or args.speed is not None,
-                      args.speed)
+                      args.speed, duration=args.duration, max_speed=args.max_speed,
+                      bare=args.bare, bind=args.bind, gcs_out=args.gcs_out)
     except ConfigError as e:
         print(f"fleet: {args.scenario}: {e}", file=sys.stderr)
         return 2

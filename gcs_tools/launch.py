@@ -52,7 +52,12 @@ class Launcher:
         fleet: str,
         options: RunOptions,
         nominal: Sequence[tuple[str, float]] = (),
+        params: Sequence[tuple[str, float]] = (),
+        gcs_bind: str | None = None,
+        gcs_out: tuple[str, int] | None = None,
     ) -> list[str]:
+        """``params``: the parameters to start with (gcs_tools.fleet's presets); ``gcs_bind``,
+        ``gcs_out``: the autopilot's --gcs-bind and --gcs-out."""
         own = ports[sysid]
         argv = [
             self.python, "-m", "autopilot", "--sysid", str(sysid),
@@ -65,6 +70,12 @@ class Launcher:
                 argv += ["--zenoh-connect", f"tcp/{LOOPBACK}:{p.zenoh}"]
         for name, value in nominal:
             argv += ["--nominal", f"{name}={value!r}"]
+        for name, value in params:
+            argv += ["--param", f"{name}={value!r}"]
+        if gcs_bind is not None:
+            argv += ["--gcs-bind", gcs_bind]
+        if gcs_out is not None:
+            argv += ["--gcs-out", f"{gcs_out[0]}:{gcs_out[1]}"]
         if options.signing_key is not None:
             argv += ["--signing-key", str(Path(options.signing_key).resolve())]
         if options.realtime or options.speed is not None:

@@ -55,8 +55,10 @@ CSV_COLUMNS = (
     "t_s", "sysid", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s", "speed_m_s",
     "v_path_m_s", "roll_rad", "pitch_rad", "yaw_rad", "segment", "x_along_m", "xi_m",
     "e_y_m", "e_z_m", "e_norm_m", "u_c_m_s", "form_err_m", "formation_spread_m",
-    *LINK_VALUES,
+    *LINK_VALUES, "wall_s",
 )  # fmt: skip
+"""``wall_s``: wall-clock time the sample was received, s since the Unix epoch (the tlog's
+stamps are simulated time: gcs_tools.tlog)."""
 
 
 def _num(value: float, decimals: int | None = None) -> float | None:
@@ -192,10 +194,10 @@ def write_csv(run: RunLog, path: Path) -> int:
                 tr.att[:, 0], tr.att[:, 1], tr.att[:, 2], tr.k, tr.x, tr.xi,
                 tr.e_y, tr.e_z, tr.e_norm, tr.reported["u_c"], tr.reported["form_err"],
                 np.array([spread_at.get(int(m), math.nan) for m in ms]),
-                *(tr.link[n] for n in LINK_VALUES),
+                *(tr.link[n] for n in LINK_VALUES), tr.wall,
             ]  # fmt: skip
-            for t, *rest in zip(*cols, strict=True):
-                w.writerow([f"{t:.3f}", *(_cell(v) for v in rest)])
+            for t, *rest, wall in zip(*cols, strict=True):
+                w.writerow([f"{t:.3f}", *(_cell(v) for v in rest), f"{wall:.3f}"])
                 rows += 1
     return rows
 

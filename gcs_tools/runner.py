@@ -378,7 +378,7 @@ class Run:
             with (
                 sigterm_raises(),
                 ProcessGroup(self.out_dir, cwd=self.out_dir, env=child_env()) as procs,
-                TlogWriter(self.out_dir / "telemetry.tlog") as tlog,
+                TlogWriter(self.out_dir / "telemetry.tlog", clock="sim") as tlog,
             ):
                 self.procs, self.tlog = procs, tlog
                 try:

@@ -1,11 +1,22 @@
 """Telemetry log writer in the MAVProxy / QGroundControl ``.tlog`` format.
 
 A tlog is a plain concatenation of records, one per MAVLink message: an 8-byte
-big-endian unsigned integer holding the wall-clock time in microseconds since
-the Unix epoch at which the message was received, followed by the message's raw
-MAVLink frame (v1 or v2, exactly as received).  pymavlink reads it with
-``mavutil.mavlink_connection("x.tlog")`` and ``mavlogdump.py``; this is the
+big-endian unsigned integer holding a time in microseconds since the Unix epoch,
+followed by the message's raw MAVLink frame (v1 or v2, exactly as received).  pymavlink
+reads it with ``mavutil.mavlink_connection("x.tlog")`` and ``mavlogdump.py``; this is the
 same layout ``mavutil.mavfile.post_message`` writes for ``logfile``.
+
+Which time (``TlogWriter(clock=...)``): ``"wall"`` stamps each record with the wall-clock time
+it was received (MAVProxy's way). ``"sim"`` (what gcs_tools/mission.py writes) stamps it with
+the *simulated* time: :data:`SIM_EPOCH` plus the latest ``time_boot_ms`` the run's telemetry
+carried (every stream's time is simulated time since the start), so MAVExplorer,
+``mavsummarize.py`` and ``mavflighttime.py`` show the mission's true duration (a lockstep
+run of 300 s takes some 7 s of wall time), and the same run gives the same stamps at any
+speed. The wall clock is not lost: at most every :data:`WALL_MARK_PERIOD` the writer adds a
+``SYSTEM_TIME`` record from the ground station itself (system 255, component 190) whose
+``time_unix_usec`` is the wall time and ``time_boot_ms`` the simulated one;
+:func:`read_tlog_wall` gives each record the wall time of the mark before it (the run report
+puts it in telemetry.csv's ``wall_s`` column and computes the real-time factor from it).
 
 :func:`read_tlog` reads one back about ten times faster than ``mavutil``: it walks the
 records by their length fields and decodes only the message ids asked for (the run report
@@ -14,6 +25,7 @@ reads a 300 s, three-vehicle tlog of ~90,000 messages in well under a second).
 
 from __future__ import annotations
 
+import math
 import struct
 import threading
 import time
@@ -25,6 +37,13 @@ from typing import Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 _STAMP = struct.Struct(">Q")
+SIM_EPOCH = 946_684_800.0  # 2000-01-01T00:00:00Z: "sim" stamps are this + simulated time
+WALL_MARK_PERIOD = 0.01  # wall s between SYSTEM_TIME marks of a "sim" tlog (at most)
+MARK_SYSID, MARK_COMPID = 255, 190  # the ground station's own ids (gcs_tools.transport)
+_TIMED_IDS = frozenset({  # streams whose first payload field is time_boot_ms (uint32)
+    mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+})
 _V2, _V1 = 0xFD, 0xFE  # MAVLink start-of-frame bytes
 _V2_HEADER, _V1_HEADER, _CRC, _SIGNATURE = 10, 6, 2, 13
 
@@ -34,9 +53,17 @@ class _HasMsgbuf(Protocol):
 
 
 class TlogWriter:
-    """Thread-safe tlog writer shared by every vehicle link of a run."""
+    """Thread-safe tlog writer shared by every vehicle link of a run; ``clock``: "wall" or
+    "sim" (module docstring)."""
 
-    def __init__(self, path: Path | str, flush_interval: float = 1.0) -> None:
+    def __init__(self, path: Path | str, flush_interval: float = 1.0,
+                 clock: str = "wall") -> None:
+        if clock not in ("wall", "sim"):
+            raise ValueError(f"clock must be 'wall' or 'sim', got {clock!r}")
+        self.sim = clock == "sim"
+        self._sim_ms = 0  # the latest time_boot_ms seen ("sim")
+        self._last_mark = -math.inf  # wall s of the last SYSTEM_TIME mark ("sim")
+        self._mark_mav = mavlink.MAVLink(None, MARK_SYSID, MARK_COMPID)
         self.path = Path(path)
         self._file = open(self.path, "wb")  # closed by close()
         self._lock = threading.Lock()
@@ -55,18 +82,38 @@ class TlogWriter:
         self.write_frames([bytes(frame)], timestamp)
 
     def write_frames(self, frames: Sequence[bytes], timestamp: float | None = None) -> None:
-        """Append raw frames (e.g. all of one datagram) with one timestamp, in one write."""
-        stamp = _STAMP.pack(int((time.time() if timestamp is None else timestamp) * 1e6))
-        data = b"".join(stamp + f for f in frames)
+        """Append raw frames (e.g. all of one datagram) with one timestamp, in one write.
+        ``timestamp``: wall-clock s since the epoch they were received (default: now)."""
+        wall = time.time() if timestamp is None else timestamp
         with self._lock:
             if self._file.closed:
                 return  # a receive thread may outlive the run by one message
+            if self.sim:
+                data = self._sim_records(frames, wall)
+            else:
+                stamp = _STAMP.pack(int(wall * 1e6))
+                data = b"".join(stamp + f for f in frames)
             self._file.write(data)
             self.count += len(frames)
             now = time.monotonic()
             if now - self._last_flush >= self._flush_interval:
                 self._file.flush()
                 self._last_flush = now
+
+    def _sim_records(self, frames: Sequence[bytes], wall: float) -> bytes:
+        """The records of ``frames`` stamped in simulated time, after a wall mark if due."""
+        for f in frames:
+            ms = _time_boot_ms(f)
+            if ms is not None and ms > self._sim_ms:
+                self._sim_ms = ms
+        stamp = _STAMP.pack(int(SIM_EPOCH * 1e6) + self._sim_ms * 1000)
+        out = []
+        if wall - self._last_mark >= WALL_MARK_PERIOD:
+            self._last_mark = wall
+            mark = self._mark_mav.system_time_encode(int(wall * 1e6), self._sim_ms)
+            out.append(stamp + bytes(mark.pack(self._mark_mav)))
+        out.extend(stamp + f for f in frames)
+        return b"".join(out)
 
     def flush(self) -> None:
         with self._lock:
@@ -88,6 +135,23 @@ class TlogWriter:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _time_boot_ms(frame: bytes) -> int | None:
+    """time_boot_ms of a frame of one of the streams (:data:`_TIMED_IDS`), else None. MAVLink 2
+    cuts a payload's trailing zero bytes: what is missing of the field is zero."""
+    if len(frame) < _V1_HEADER + _CRC:
+        return None
+    if frame[0] == _V2 and len(frame) >= _V2_HEADER:
+        msgid, head = frame[7] | frame[8] << 8 | frame[9] << 16, _V2_HEADER
+    elif frame[0] == _V1:
+        msgid, head = frame[5], _V1_HEADER
+    else:
+        return None
+    if msgid not in _TIMED_IDS:
+        return None
+    plen = frame[1]
+    return int.from_bytes(frame[head:head + min(plen, 4)], "little")
 
 
 def _frame_length(data: bytes, at: int) -> tuple[int, int] | None:
@@ -153,3 +217,21 @@ def read_tlog(
         if msg is not None and (wanted is None or msgid in wanted):
             yield _STAMP.unpack_from(data, at)[0] * 1e-6, msg
         at = start + length
+
+
+def read_tlog_wall(
+    path: Path | str, msg_ids: Collection[int] | None = None
+) -> Iterator[tuple[float, float, mavlink.MAVLink_message]]:
+    """(stamp s, wall s, message) for every record of a tlog (:func:`read_tlog`'s selection):
+    the wall time of a "sim" tlog's record is that of the SYSTEM_TIME mark before it; in a
+    "wall" tlog (no marks) it is the stamp. The marks themselves are not yielded."""
+    ids = None if msg_ids is None else {*msg_ids, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME}
+    wall_of_mark: float | None = None
+    for stamp, msg in read_tlog(path, ids):
+        if (msg.get_msgId() == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
+                and msg.get_srcSystem() == MARK_SYSID and msg.get_srcComponent() == MARK_COMPID):
+            wall_of_mark = msg.time_unix_usec * 1e-6
+            continue
+        if msg_ids is not None and msg.get_msgId() not in msg_ids:
+            continue
+        yield stamp, stamp if wall_of_mark is None else wall_of_mark, msg

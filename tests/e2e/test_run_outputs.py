@@ -42,10 +42,15 @@ def _read(tlog: Path) -> tuple[dict[int, dict[int, tuple]], dict[tuple[int, str]
     pos: dict[int, dict[int, tuple]] = {}
     named: dict[tuple[int, str], list] = {}
     log = mavutil.mavlink_connection(str(tlog))
-    while (m := log.recv_match(type=["LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"])) is not None:
+    wall = math.nan  # the tlog's stamps are simulated time; SYSTEM_TIME from 255 is the wall's
+    while (m := log.recv_match(type=["LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
+                                     "SYSTEM_TIME"])) is not None:
         j = m.get_srcSystem()
-        if m.get_type() == "LOCAL_POSITION_NED":
-            pos.setdefault(j, {})[m.time_boot_ms] = (m.x, m.y, m.z, m._timestamp)
+        if m.get_type() == "SYSTEM_TIME":
+            if j == 255:
+                wall = m.time_unix_usec * 1e-6
+        elif m.get_type() == "LOCAL_POSITION_NED":
+            pos.setdefault(j, {})[m.time_boot_ms] = (m.x, m.y, m.z, wall)
         else:
             named.setdefault((j, m.name), []).append((m.time_boot_ms, m.value))
     return pos, named

@@ -13,8 +13,12 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import queue
+import re
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -137,3 +141,97 @@ def test_mavsdk_params_mission_arm_start_mode_and_motion(tmp_path: Path) -> None
     assert abs(end.north_m) < 2.0 and end.down_m == pytest.approx(30.0, abs=2.0)
     steps.append("the vehicle moves along the uploaded line")
     print("MAVSDK steps passed: " + "; ".join(steps))
+
+
+def _read_lines(proc: subprocess.Popen, into: queue.Queue) -> None:
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        into.put(line.rstrip("\n"))
+
+
+def _fleet_addresses(lines: queue.Queue, timeout: float = 60.0) -> dict[int, int]:
+    """Vehicle id -> GCS port from fleet's "vehicle J: GCS udp HOST:PORT" lines."""
+    ports: dict[int, int] = {}
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            line = lines.get(timeout=left)
+        except queue.Empty:
+            break
+        if m := re.match(r"vehicle (\d+): GCS udp [\d.]+:(\d+)", line):
+            ports[int(m.group(1))] = int(m.group(2))
+        elif line.startswith("logs in"):
+            return ports
+    pytest.fail(f"gcs_tools.fleet printed no addresses in {timeout} s ({ports})")
+
+
+def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Path) -> None:
+    """The paper's three vehicles from ``python -m gcs_tools.fleet SCENARIO --ports auto``
+    (parameters preset from the scenario), missions uploaded, armed and started by one MAVSDK
+    script; the telemetry recorded beside it. It converges as the mission runner's run of the
+    same scenario does, to the same figures."""
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.mission_raw import MissionRaw
+
+    from gcs_tools.analysis import formation_error, load_tracks
+    from gcs_tools.client import VehicleLink
+    from gcs_tools.tlog import TlogWriter
+    from scenario.loader import load_scenario
+    from tests.helpers.e2e import SCENARIOS, run_mission
+
+    duration = 150.0
+    scenario = SCENARIOS / "paper-fig3.4.yaml"
+    sc = load_scenario(scenario)
+    fleet = subprocess.Popen(
+        [sys.executable, "-m", "gcs_tools.fleet", str(scenario), "--ports", "auto",
+         "--duration", f"{duration:g}", "--out", str(tmp_path / "fleet")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=_read_lines, args=(fleet, lines), daemon=True).start()
+    tlog_path = tmp_path / "mavsdk-run.tlog"
+    sdk = _mavsdk()
+    try:
+        ports = _fleet_addresses(lines)
+        assert sorted(ports) == list(sc.ids)
+        with TlogWriter(tlog_path) as tlog:
+            recorders = [VehicleLink(j, "127.0.0.1", port, tlog).start()
+                         for j, port in ports.items()]
+            try:
+                for port in ports.values():
+                    sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
+                deadline = time.monotonic() + 60.0
+                while len(sdk.get_systems()) < len(ports) and time.monotonic() < deadline:
+                    time.sleep(0.2)
+                systems = {s.get_system_id(): s for s in sdk.get_systems()}
+                assert sorted(systems) == list(sc.ids)
+                plugins = {j: (MissionRaw(s), Action(s)) for j, s in systems.items()}
+                for mission, _ in plugins.values():
+                    mission.upload_mission(_items(sc.path))  # the same mission to each
+                for j, (_, action) in plugins.items():
+                    _retry(action.arm, f"arm vehicle {j}")  # the neighbours may be starting
+                for mission, _ in plugins.values():
+                    mission.start_mission()
+                assert fleet.wait(timeout=600) == 0  # the plant ends at the duration
+            finally:
+                for link in recorders:
+                    link.close()
+    finally:
+        sdk.destroy()
+        if fleet.poll() is None:
+            fleet.send_signal(signal.SIGINT)
+            fleet.wait(timeout=30)
+    mavsdk_tracks = load_tracks(str(tlog_path), sc)
+    out, _, runner_tracks = run_mission(tmp_path / "runner", scenario,
+                                        extra=["--duration", f"{duration:g}"])
+    for tracks in (mavsdk_tracks, runner_tracks):
+        for v in sc.vehicles:
+            tr = tracks[v.id]
+            assert tr.t[-1] >= duration - 1.0, v.id
+            assert np.max(tr.e_norm[tr.t >= 120.0]) < 1.0, v.id  # on its own line
+        ts, spread = formation_error(tracks)
+        assert np.max(spread[ts >= 120.0]) < 0.5  # in formation
+    for v in sc.vehicles:  # and where the mission runner's vehicles are
+        ours, theirs = mavsdk_tracks[v.id], runner_tracks[v.id]
+        t_end = min(ours.t[-1], theirs.t[-1])
+        gap = ours.pos[ours.at(t_end)] - theirs.pos[theirs.at(t_end)]
+        assert np.linalg.norm(gap) < 1.0, (v.id, gap)
