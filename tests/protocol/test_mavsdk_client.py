@@ -44,18 +44,19 @@ def _mavsdk():
     return Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
 
 
-def _items(points: list[list[float]], speed: float | None = None) -> list:
+def _items(points: list[list[float]], speeds: dict[int, float] | None = None) -> list:
     """MissionRaw items of a LOCAL_NED line (x/y metres x 1e4), waypoint params as QGC writes
-    them (hold 0, acceptance radius 2 m, pass radius 0, yaw NaN), an optional speed item."""
+    them (hold 0, acceptance radius 2 m, pass radius 0, yaw NaN), a DO_CHANGE_SPEED item after
+    waypoint k for each ``speeds[k]``."""
     from mavsdk.plugins.mission_raw.mission_raw import MissionItem
 
     items = []
     for k, (n, e, d) in enumerate(points):
         items.append(MissionItem(len(items), LOCAL_NED, NAV, int(k == 0), 1, 0.0, 2.0, 0.0,
                                  math.nan, round(n * 1e4), round(e * 1e4), d, 0))
-        if k == 0 and speed is not None:
-            items.append(MissionItem(len(items), MISSION_FRAME, SPEED, 0, 1, 1.0, speed, -1.0,
-                                     0.0, 0, 0, 0.0, 0))
+        if k in (speeds or {}):
+            items.append(MissionItem(len(items), MISSION_FRAME, SPEED, 0, 1, 1.0, speeds[k],
+                                     -1.0, 0.0, 0, 0, 0.0, 0))
     return items
 
 
@@ -92,7 +93,8 @@ def test_mavsdk_params_mission_arm_start_mode_and_motion(tmp_path: Path) -> None
         "path": [[0.0, 0.0, 20.0], [2000.0, 0.0, 20.0]], "speed": 2.0,
         "vehicles": [{"id": 1, "start": {"cross_track": [0.0, 0.0], "u": 0.5}}],
     }))  # fmt: skip
-    line = [[0.0, 0.0, 30.0], [0.0, 1500.0, 30.0]]  # east at 30 m, not the scenario's path
+    # East at 30 m (not the scenario's path): 1.8 m/s on the first 40 m, 1.6 m/s from there.
+    line = [[0.0, 0.0, 30.0], [0.0, 40.0, 30.0], [0.0, 1500.0, 30.0]]
     steps: list[str] = []
     with Fleet(scenario, tmp_path / "fleet", ports="auto") as fleet:
         sdk = _mavsdk()
@@ -107,12 +109,12 @@ def test_mavsdk_params_mission_arm_start_mode_and_motion(tmp_path: Path) -> None
             assert param.get_param_float("FORM_UD") == pytest.approx(1.7)
             steps.append("params get/set")
             mission = MissionRaw(system)
-            sent = _items(line, speed=1.8)
+            sent = _items(line, speeds={0: 1.8, 1: 1.6})
             mission.upload_mission(sent)
             back = mission.download_mission()
             assert [(i.command, i.x, i.y, i.z) for i in back] == [
                 (i.command, i.x, i.y, i.z) for i in sent]
-            assert [i.param2 for i in back] == pytest.approx([2.0, 1.8, 2.0])  # radius, speed
+            assert [i.param2 for i in back] == pytest.approx([2.0, 1.8, 2.0, 1.6, 2.0])
             assert all(math.isnan(i.param4) for i in back if i.command == NAV)
             steps.append("mission_raw upload/download with params")
             telemetry = Telemetry(system)
@@ -131,15 +133,17 @@ def test_mavsdk_params_mission_arm_start_mode_and_motion(tmp_path: Path) -> None
             steps.append("flight mode MISSION")
             assert fleet.plant is not None
             fleet.plant.popen.wait(timeout=120)  # lockstep: the plant stops at the duration
-            end = telemetry.position_velocity_ned().position
+            end = telemetry.position_velocity_ned()
             fleet.check()
         finally:
             sdk.destroy()
-    # The vehicle went from the scenario's path onto the uploaded eastward line at 1.8 m/s:
-    # 60 s at up to 1.8 m/s from a start at 0.5 m/s.
-    assert end.east_m - start.east_m > 60.0, (start, end)
-    assert abs(end.north_m) < 2.0 and end.down_m == pytest.approx(30.0, abs=2.0)
-    steps.append("the vehicle moves along the uploaded line")
+    # The vehicle went from the scenario's path onto the uploaded eastward line, past the
+    # second waypoint, at the second speed item's 1.6 m/s (not FORM_UD's 1.7 nor the first 1.8).
+    pos, vel = end.position, end.velocity
+    assert pos.east_m - start.east_m > 60.0, (start, pos)
+    assert abs(pos.north_m) < 2.0 and pos.down_m == pytest.approx(30.0, abs=2.0)
+    assert vel.east_m_s == pytest.approx(1.6, abs=0.05)
+    steps.append("the vehicle moves along the uploaded line at the mission's second speed")
     print("MAVSDK steps passed: " + "; ".join(steps))
 
 
