@@ -227,15 +227,20 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
     mavsdk_tracks = load_tracks(str(tlog_path), sc)
     out, _, runner_tracks = run_mission(tmp_path / "runner", scenario,
                                         extra=["--duration", f"{duration:g}"])
-    for tracks in (mavsdk_tracks, runner_tracks):
+    for name, tracks in (("MAVSDK", mavsdk_tracks), ("mission.py", runner_tracks)):
+        worst = {}
         for v in sc.vehicles:
             tr = tracks[v.id]
             assert tr.t[-1] >= duration - 1.0, v.id
-            assert np.max(tr.e_norm[tr.t >= 120.0]) < 1.0, v.id  # on its own line
+            worst[v.id] = float(np.max(tr.e_norm[tr.t >= 120.0]))
+            assert worst[v.id] < 1.0, v.id  # on its own line
         ts, spread = formation_error(tracks)
-        assert np.max(spread[ts >= 120.0]) < 0.5  # in formation
+        late = float(np.max(spread[ts >= 120.0]))
+        assert late < 0.5  # in formation
+        print(f"{name}: max |e| after 120 s {worst}, formation error after 120 s {late:.3f} m")
     for v in sc.vehicles:  # and where the mission runner's vehicles are
         ours, theirs = mavsdk_tracks[v.id], runner_tracks[v.id]
         t_end = min(ours.t[-1], theirs.t[-1])
         gap = ours.pos[ours.at(t_end)] - theirs.pos[theirs.at(t_end)]
+        print(f"vehicle {v.id} at t = {t_end:.1f} s: {np.linalg.norm(gap):.4f} m from mission.py's")
         assert np.linalg.norm(gap) < 1.0, (v.id, gap)
