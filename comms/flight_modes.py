@@ -77,8 +77,8 @@ def mode_name(custom_mode: int) -> str:
 def requested_mode(base_mode: float, main: float = 0.0, sub: float = 0.0
                    ) -> FlightMode | str:
     """The mode a DO_SET_MODE / SET_MODE asks for, or why it cannot be set (see module doc)."""
-    if not all(math.isfinite(v) and v == int(v) and v >= 0 for v in (base_mode, main, sub)):
-        return f"mode request {base_mode:g}/{main:g}/{sub:g} not whole numbers >= 0"
+    if not all(math.isfinite(v) and v == int(v) and 0 <= v <= 255 for v in (base_mode, main, sub)):
+        return f"mode request {base_mode:g}/{main:g}/{sub:g} not whole numbers in 0..255"
     base, main_i, sub_i = int(base_mode), int(main), int(sub)
     if base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         if main_i == PX4_MAIN_MANUAL:

@@ -42,6 +42,7 @@ def test_standard_base_modes_and_refusals():
         reason = requested_mode(base, main, sub)
         assert isinstance(reason, str) and "MISSION" in reason, (base, main, sub)
     assert "whole" in requested_mode(1, math.nan, 0)
+    assert "whole" in requested_mode(1e38, 4, 4)  # a float that is whole, but no uint8
 
 
 def test_autopilot_version_claims_what_is_true():
