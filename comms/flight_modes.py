@@ -18,8 +18,8 @@ ArduPilot's identity it has no mode table for a submarine at all. pymavlink
 (``mode_string_v10``, ``set_mode('MISSION')``), QGroundControl's PX4 plugin and MAVSDK all name
 and set PX4's modes. MAVProxy names them (``MISSION``, ``MANUAL``) but its ``mode`` command cannot
 set a PX4 vehicle's mode (MAVProxy 1.8.75 passes pymavlink's tuple to ``set_mode``, which fails,
-and has no ``AUTO`` for PX4): from MAVProxy, start the mission with ``long MISSION_START`` or
-``long DO_SET_MODE 1 4 4``.
+and has no ``AUTO`` for PX4): from MAVProxy, ``mode 4`` (the standard base mode below) or
+``long MISSION_START``.
 
 Requests understood (:func:`requested_mode`), from ``MAV_CMD_DO_SET_MODE`` (param1 base mode,
 param2 main mode, param3 sub mode) or the legacy ``SET_MODE`` message (base mode, custom mode):

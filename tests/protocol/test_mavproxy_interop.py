@@ -156,6 +156,11 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
 
             mp.send("arm throttle")
             mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+            # MAVProxy has no AUTO for a PX4 vehicle; its `mode 4` is the standard base mode
+            # MAV_MODE_FLAG_AUTO_ENABLED, which the vehicle takes as MISSION; MAVProxy names it.
+            mp.send("mode 4")
+            mp.expect(r"DO_SET_MODE: ACCEPTED")
+            mp.expect(r"MISSION>")
             mp.send("long MISSION_START 0 0")
             mp.expect(r"MISSION_START: ACCEPTED")
             assert fleet.plant is not None
