@@ -35,7 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import identity
 from autopilot.mission_plan import SPEED_NO_CHANGE, MissionPlan, speed_at
-from comms.flight_modes import FlightMode, requested_mode, split_custom_mode
+from comms.flight_modes import FlightMode, ModeRefusal, requested_mode, split_custom_mode
 from laws.linkage import validate_speed
 
 M = mavlink2
@@ -91,9 +91,9 @@ class ClientRequests:
     # ------------------------------------------------------------------ modes
     def set_mode(self, base: float, main: float, sub: float) -> Result:
         mode = requested_mode(base, main, sub)
-        if isinstance(mode, str):
-            return M.MAV_RESULT_DENIED if "whole" in mode else M.MAV_RESULT_UNSUPPORTED, \
-                f"Mode refused: {mode}"
+        if isinstance(mode, ModeRefusal):
+            result = M.MAV_RESULT_DENIED if mode.malformed else M.MAV_RESULT_UNSUPPORTED
+            return result, f"Mode refused: {mode.reason}"
         if mode is FlightMode.MISSION:
             if self.auto:
                 return M.MAV_RESULT_ACCEPTED, None  # flying the mission already: no restart

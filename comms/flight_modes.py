@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import enum
 import math
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -65,6 +66,15 @@ class FlightMode(enum.Enum):
 MODE_HELP = "MISSION (PX4 main 4 / sub 4) or MANUAL (main 1)"
 
 
+@dataclass(frozen=True)
+class ModeRefusal:
+    """Why a mode request cannot be met: ``malformed`` (not numbers a request can hold:
+    MAV_RESULT_DENIED) or a mode this vehicle does not have (MAV_RESULT_UNSUPPORTED)."""
+
+    reason: str
+    malformed: bool = False
+
+
 def mode_name(custom_mode: int) -> str:
     """The name of a ``custom_mode`` as this vehicle sends it (else ``Mode(0x...)``)."""
     main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
@@ -75,22 +85,23 @@ def mode_name(custom_mode: int) -> str:
 
 
 def requested_mode(base_mode: float, main: float = 0.0, sub: float = 0.0
-                   ) -> FlightMode | str:
+                   ) -> FlightMode | ModeRefusal:
     """The mode a DO_SET_MODE / SET_MODE asks for, or why it cannot be set (see module doc)."""
     if not all(math.isfinite(v) and v == int(v) and 0 <= v <= 255 for v in (base_mode, main, sub)):
-        return f"mode request {base_mode:g}/{main:g}/{sub:g} not whole numbers in 0..255"
+        return ModeRefusal(f"mode request {base_mode:g}/{main:g}/{sub:g} not whole numbers in "
+                           "0..255", malformed=True)
     base, main_i, sub_i = int(base_mode), int(main), int(sub)
     if base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         if main_i == PX4_MAIN_MANUAL:
             return FlightMode.MANUAL
         if main_i == PX4_MAIN_AUTO and sub_i in (0, PX4_SUB_AUTO_MISSION):
             return FlightMode.MISSION
-        return f"mode main {main_i} sub {sub_i} unsupported: {MODE_HELP}"
+        return ModeRefusal(f"mode main {main_i} sub {sub_i} unsupported: {MODE_HELP}")
     if base & M.MAV_MODE_FLAG_AUTO_ENABLED:
         return FlightMode.MISSION
     if base & M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
         return FlightMode.MANUAL
-    return f"base mode {base} names no mode: {MODE_HELP}"
+    return ModeRefusal(f"base mode {base} names no mode: {MODE_HELP}")
 
 
 def split_custom_mode(custom_mode: int) -> tuple[int, int]:

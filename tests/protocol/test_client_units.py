@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as M
 from autopilot import identity
 from autopilot.mission_plan import plan_mission, short_segment, speed_at
 from autopilot.mission_store import MissionItem
-from comms.flight_modes import AUTOPILOT, FlightMode, mode_name, requested_mode
+from comms.flight_modes import AUTOPILOT, FlightMode, ModeRefusal, mode_name, requested_mode
 
 
 def _heartbeat(mode: FlightMode) -> M.MAVLink_heartbeat_message:
@@ -39,10 +39,12 @@ def test_standard_base_modes_and_refusals():
     assert requested_mode(M.MAV_MODE_AUTO_ARMED) is FlightMode.MISSION
     assert requested_mode(M.MAV_MODE_MANUAL_ARMED) is FlightMode.MANUAL  # set_mode_manual()
     for base, main, sub in ((1, 3, 0), (1, 4, 3), (1, 19, 0), (0, 0, 0)):
-        reason = requested_mode(base, main, sub)
-        assert isinstance(reason, str) and "MISSION" in reason, (base, main, sub)
-    assert "whole" in requested_mode(1, math.nan, 0)
-    assert "whole" in requested_mode(1e38, 4, 4)  # a float that is whole, but no uint8
+        refusal = requested_mode(base, main, sub)
+        assert isinstance(refusal, ModeRefusal) and not refusal.malformed, (base, main, sub)
+        assert "MISSION" in refusal.reason
+    for bad in ((1, math.nan, 0), (1e38, 4, 4)):  # 1e38: a whole float, but no uint8
+        refusal = requested_mode(*bad)
+        assert isinstance(refusal, ModeRefusal) and refusal.malformed, bad
 
 
 def test_autopilot_version_claims_what_is_true():
