@@ -49,6 +49,13 @@ class ActuatorCommand:
     delta_r: float
     thrust_n: float
 
+    def physical(self, model: NominalModel) -> tuple[float, float, float]:
+        """The commanded physical actuators after clipping: (T [N], delta_s [rad], delta_r
+        [rad]), the inverse of the normalization (what the vehicle's current observer, autopilot.
+        current_observer, knows it applied)."""
+        return (self.thrust * model.T_MAX, -self.pitch * model.DELTA_MAX,
+                -self.yaw * model.DELTA_MAX)
+
 
 def allocate(
     tau_bar_u: float,

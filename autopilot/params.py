@@ -42,10 +42,10 @@ def _p(name: str, default: float, lo: float, hi: float, doc: str,
     return ParamDef(name, default, lo, hi, lo_open, doc)
 
 
-def _tunable(name: str, lo: float, hi: float) -> ParamDef:
+def _tunable(name: str, lo: float, hi: float, lo_open: bool = True) -> ParamDef:
     """A parameter of scenario.defaults.TUNABLES: its default and meaning come from there."""
     t = BY_PARAM[name]
-    return ParamDef(name, t.default, lo, hi, True, t.doc)
+    return ParamDef(name, t.default, lo, hi, lo_open, t.doc)
 
 
 PARAM_DEFS: tuple[ParamDef, ...] = (
@@ -64,9 +64,16 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _tunable("CTL_KPSI", 0.0, 1e3),
     _tunable("CTL_KR", 0.0, 1e3),
     _tunable("LOS_DELTA", 0.0, 1e4),
+    _tunable("LOS_GUIDE", 0.0, 1.0, lo_open=False),
+    _tunable("LOS_SIGMA_Y", 0.0, 5.0, lo_open=False),
+    _tunable("LOS_SIGMA_Z", 0.0, 5.0, lo_open=False),
+    _tunable("LOS_TURN_R", 0.0, 1e4, lo_open=False),
     _tunable("VEH_UMIN", 0.0, 10.0),
     _tunable("VEH_UMAX", 0.0, 10.0),
 )
+
+WHOLE = {"LOS_GUIDE": "0 (LOS), 1 (ILOS)"}
+"""Parameters that take whole values only (a mode switch), with their meaning."""
 
 
 def cross_track_gains(values: Mapping[str, float]) -> CrossTrackGains:
@@ -112,6 +119,8 @@ class ParamStore:
         if d is None:
             return f"{name}: unknown parameter"
         reason = d.check(value)
+        if reason is None and name in WHOLE and value != int(value):
+            reason = f"{name}: {value:g} is not one of {WHOLE[name]}"
         if reason is None and self._cross_check is not None:
             reason = self._cross_check(name, value, self.values)
         if reason is None:

@@ -31,7 +31,7 @@ position streams also go out at 1 Hz of wall time so a map shows the vehicles).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -170,9 +170,11 @@ def position_stream(sid: int, t: float, nav: NavState,
 
 def control_stream(sid: int, t: float, nav: NavState, ps: PathState, out: CrossTrackOutput,
                    path: Path | None, u_c: float, formation_error: float,
-                   link_summary: Callable[[float], list[tuple[str, float]]]) -> list[Outgoing]:
-    """NAV_CONTROLLER_OUTPUT, the formation NAMED_VALUE_FLOATs and the link statistics of a
-    running vehicle at simulated time t (see the table above); [] for another ``sid``."""
+                   link_summary: Callable[[float], list[tuple[str, float]]],
+                   extra: Sequence[tuple[bytes, float]] = ()) -> list[Outgoing]:
+    """NAV_CONTROLLER_OUTPUT, the formation NAMED_VALUE_FLOATs (with ``extra`` ones, e.g. the
+    current estimate of autopilot.current_compensation) and the link statistics of a running
+    vehicle at simulated time t (see the table above); [] for another ``sid``."""
     tb = int(round(t * 1000))
     if sid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
         seg = path.segments[ps.k] if path is not None else None
@@ -184,7 +186,7 @@ def control_stream(sid: int, t: float, nav: NavState, ps: PathState, out: CrossT
             math.hypot(ps.e_y, ps.e_z))]
     if sid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
         values = ((b"u_c", u_c), (b"x_along", ps.x), (b"xi", ps.xi), (b"e_y", ps.e_y),
-                  (b"e_z", ps.e_z), (b"form_err", formation_error))
+                  (b"e_z", ps.e_z), (b"form_err", formation_error), *extra)
         return [NAMED_VALUE_FLOAT(tb, n, v) for n, v in values]
     if sid == LINK_STATS:
         return [NAMED_VALUE_FLOAT(tb, n.encode(), v) for n, v in link_summary(t)]

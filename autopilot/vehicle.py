@@ -32,6 +32,7 @@ from autopilot import telemetry as tm
 from autopilot.allocation import allocate
 from autopilot.client_requests import ClientRequests
 from autopilot.client_requests import command_param as _param
+from autopilot.current_compensation import CurrentCompensation
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT, LinkWatch
 from autopilot.formation import Formation
 from autopilot.gcs_link import GcsLink, Outgoing
@@ -40,6 +41,7 @@ from autopilot.navigation import NavState, nav_from_sensors
 from autopilot.params import ParamStore, cross_track_gains
 from autopilot.path import PathState, PathTracker, path_relative
 from autopilot.telemetry import LINK_STATS, StreamScheduler
+from autopilot.turn_tracker import TurnTracker, make_tracker, turn_problem
 from comms.flight_modes import FlightMode
 from comms.hil import ARMED_AUTO, SensorSample
 from comms.mission_item import MissionItem
@@ -84,7 +86,7 @@ class Vehicle(ClientRequests):
         self.next_speed_xi = math.inf  # reference position of the next speed change
         self._speed_table: tuple[list[float], list[float]] = ([], [])
         self._speed_floor = -math.inf
-        self.tracker: PathTracker | None = None
+        self.tracker: PathTracker | TurnTracker | None = None
         self.nav: NavState | None = None
         self.pstate: PathState | None = None
         self.t = 0.0
@@ -93,6 +95,7 @@ class Vehicle(ClientRequests):
         self.streams = StreamScheduler()
         self._derived_version = -1
         self._gains = cross_track_gains(params.values)
+        self.ocean = CurrentCompensation(model)  # ILOS and the current estimate (LOS_GUIDE 1)
         self.rejected_sensor = 0  # samples not steered on (see the module docstring)
         self.nonfinite_output = 0
         self._next_stats_log = 0.0
@@ -107,6 +110,8 @@ class Vehicle(ClientRequests):
         p = self.params
         self._gains = cross_track_gains(p.values)
         self.model = replace(self.model, U_MIN=p["VEH_UMIN"], U_MAX=p["VEH_UMAX"])
+        self.ocean.configure(p["LOS_GUIDE"] == 1.0, p["LOS_SIGMA_Y"], p["LOS_SIGMA_Z"],
+                             p["LOS_DELTA"], self.model)
         if self.tracker is not None:
             self.tracker.offset = self.offset
         u_d = self.mission_speed if self.mission_speed is not None else p["FORM_UD"]
@@ -147,6 +152,15 @@ class Vehicle(ClientRequests):
         los = self.model.los_condition_problem(p["LOS_DELTA"])
         if los is not None:
             return f"LOS_DELTA {los}", False
+        if p["LOS_GUIDE"] == 1.0:
+            slowest = p["FORM_UD"] - p["FORM_A"]
+            for name in ("LOS_SIGMA_Y", "LOS_SIGMA_Z"):
+                if p[name] >= slowest:
+                    return (f"{name} {p[name]:g} m/s: integral LOS needs sigma below the slowest "
+                            f"commanded speed FORM_UD - FORM_A = {slowest:g} m/s", False)
+        turns = turn_problem(self.path, p["LOS_TURN_R"]) if p["LOS_TURN_R"] > 0.0 else None
+        if turns is not None:
+            return turns, False
         linkage = self.formation.linkage_problem()
         if linkage is not None:
             return linkage
@@ -212,13 +226,14 @@ class Vehicle(ClientRequests):
             return M.MAV_RESULT_DENIED, "Mission start refused: no mission"
         self.auto = True
         self._new_tracker()
+        self.ocean.start()
         return M.MAV_RESULT_ACCEPTED, "Mission started (AUTO)"
 
     def _new_tracker(self) -> None:
         """Fly the path from its current segment (0 unless a GCS set another) with the
         mission's speeds from there on."""
         assert self.path is not None
-        self.tracker = PathTracker(self.path, self.offset)
+        self.tracker = make_tracker(self.path, self.params["LOS_TURN_R"], self.offset)
         self.tracker.reset(min(self.start_segment, len(self.path.segments) - 1))
         self.mission_speed = None
         self._refresh_speeds()
@@ -326,14 +341,27 @@ class Vehicle(ClientRequests):
         if self.t >= self._next_stats_log:
             self._next_stats_log = self.t + STATS_LOG_PERIOD
             self.formation.log_stats(self.t)
-        self.u_c, u_c_dot = self.formation.step(self.t, ps.xi, ps.x_dot(nav.u, nav.v, nav.w),
-                                                nav.pos)
-        out = cross_track_control(path_relative(nav, ps), self.u_c, u_c_dot, self._gains,
-                                  self.model)
+        x_dot = ps.x_dot(nav.u, nav.v, nav.w)
+        kappa = getattr(ps, "kappa", 1.0)  # (TURN-2) on a turn arc (autopilot.turn_tracker)
+        u_c, u_c_dot = self.formation.step(self.t, ps.xi, x_dot / kappa, nav.pos)
+        self.u_c, u_c_dot = kappa * u_c, kappa * u_c_dot
+        omega_p = getattr(ps, "turn_rate_per_speed", 0.0) * x_dot
+        ilos, nu_r = self.ocean.prepare(nav, ps, self.u_c)
+        if nu_r is None:
+            out = cross_track_control(path_relative(nav, ps), self.u_c, u_c_dot, self._gains,
+                                      self.model, omega_p=omega_p)
+            u, v, w = nav.u, nav.v, nav.w
+        else:  # in a current: the laws' model in the velocity through the water
+            u, v, w = nu_r
+            f = self.model.f(u, v, w, nav.q, nav.r, nav.theta)
+            out = cross_track_control(path_relative(nav, ps), self.u_c, u_c_dot, self._gains,
+                                      self.model, f=f, ilos=ilos, u_r=u, omega_p=omega_p)
         self.last_out = out
-        cmd = allocate(out.tau_bar_u, out.tau_bar_q, out.tau_bar_r,
-                       nav.u, nav.v, nav.w, nav.q, nav.r, self.model)
+        cmd = allocate(out.tau_bar_u, out.tau_bar_q, out.tau_bar_r, u, v, w, nav.q, nav.r,
+                       self.model)
         pitch, yaw, thrust = cmd.pitch, cmd.yaw, cmd.thrust
+        if nu_r is not None:
+            self.ocean.commanded(cmd.physical(self.model))
         if not (math.isfinite(pitch) and math.isfinite(yaw) and math.isfinite(thrust)):
             self.nonfinite_output += 1
             if _decade(self.nonfinite_output):
@@ -511,7 +539,8 @@ class Vehicle(ClientRequests):
         if ps is None or out is None:
             return []
         return tm.control_stream(sid, self.t, nav, ps, out, self.path, self.u_c,
-                                 self.formation.error, self.formation.link_summary)
+                                 self.formation.error, self.formation.link_summary,
+                                 self.ocean.telemetry())
 
 
 def _whole(x: float, lo: int, hi: int) -> int | None:

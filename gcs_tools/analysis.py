@@ -24,12 +24,16 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.tlog import read_tlog_wall
-from geometry.path import Path, cross_track_errors
+from geometry.path import CrossTrackError, Path, cross_track_errors
+from geometry.turn_path import TurnPath, locate_series, segment_of
 from scenario.model import Scenario
 
 M = mavlink
 #: NAMED_VALUE_FLOAT names of the formation state (autopilot/telemetry.py), 10 Hz.
 FORMATION_VALUES = ("u_c", "x_along", "xi", "e_y", "e_z", "form_err")
+#: NAMED_VALUE_FLOAT names of integral LOS (autopilot.current_compensation), 10 Hz, when on:
+#: the vehicle's current estimate (NED m/s) and its integral terms sigma y_int, sigma z_int (m).
+CURRENT_VALUES = ("cur_n", "cur_e", "cur_d", "ilos_y", "ilos_z")
 #: NAMED_VALUE_FLOAT names of the link statistics, 1 Hz (cumulative counts but lnk_age).
 LINK_VALUES = ("lnk_sent", "lnk_rx", "lnk_lost", "lnk_late", "lnk_age", "lnk_nbrs",
                "lnk_snr", "lnk_col", "lnk_hd", "lnk_blk", "lnk_oor")
@@ -176,13 +180,20 @@ def _carried(ms: np.ndarray, values: Mapping[int, float]) -> np.ndarray:
     return out.astype(float)
 
 
-def _track(sysid: int, r: _Raw, path: Path, offset: Sequence[float]) -> Track:
+def _track(sysid: int, r: _Raw, path: Path | TurnPath, offset: Sequence[float]) -> Track:
     ms = np.array(sorted(r.pos), dtype=np.int64)
     rows = np.array([r.pos[int(k)] for k in ms], dtype=float).reshape(-1, 7)
     pos, vel = rows[:, 1:4], rows[:, 4:7]
-    errs = cross_track_errors(path, offset, pos)
+    if isinstance(path, TurnPath):  # turn arcs: the vehicle's own parallel curve
+        locs = locate_series(path, pos)
+        errs = [CrossTrackError(lc.y_p - offset[1], lc.z_p - offset[2], lc.x,
+                                segment_of(path, lc)) for lc in locs]
+        tangents = np.array([lc.x_axis for lc in locs], dtype=float).reshape(-1, 3)
+    else:
+        errs = cross_track_errors(path, offset, pos)
+        axes = np.array([s.x_axis for s in path.segments], dtype=float)
+        tangents = axes[np.array([e.k for e in errs], dtype=int)] if errs else _empty3()
     k = np.array([e.k for e in errs], dtype=int)
-    axes = np.array([s.x_axis for s in path.segments], dtype=float)
     x = np.array([e.x for e in errs], dtype=float)
     att = np.array([r.att.get(int(m), (math.nan,) * 3) for m in ms], dtype=float).reshape(-1, 3)
     return Track(
@@ -190,9 +201,10 @@ def _track(sysid: int, r: _Raw, path: Path, offset: Sequence[float]) -> Track:
         e_y=np.array([e.e_y for e in errs], dtype=float),
         e_z=np.array([e.e_z for e in errs], dtype=float),
         x=x, xi=x - offset[0], k=k,
-        v_path=np.einsum("ij,ij->i", vel, axes[k]) if len(k) else _EMPTY,
+        v_path=np.einsum("ij,ij->i", vel, tangents) if len(k) else _EMPTY,
         att=att,
-        reported={n: _aligned(ms, r.named.get(n, {})) for n in FORMATION_VALUES},
+        reported={n: _aligned(ms, r.named.get(n, {}))
+                  for n in (*FORMATION_VALUES, *CURRENT_VALUES)},
         link={n: _carried(ms, r.named.get(n, {})) for n in LINK_VALUES},
         wall=rows[:, 0],
     )  # fmt: skip
@@ -201,7 +213,9 @@ def _track(sysid: int, r: _Raw, path: Path, offset: Sequence[float]) -> Track:
 def load_run(tlog: str, sc: Scenario) -> RunLog:
     """Read a tlog once: every scenario vehicle's track (empty if it sent nothing)."""
     raw, texts, span = _read(str(tlog))
-    path = Path(sc.path)
+    path: Path | TurnPath = Path(sc.path)
+    if sc.turn_radius > 0.0:
+        path = TurnPath(path, sc.turn_radius)
     tracks = {v.id: _track(v.id, raw.get(v.id, _Raw()), path, v.offset) for v in sc.vehicles}
     return RunLog(tracks, texts, span)
 

@@ -17,6 +17,11 @@ means "never", e.g. an error that had not settled by the end of the run):
   (3.8)) at the start, its maximum, final value and the time after which it stays below
   ``FORMATION_SETTLED`` (0.5 m); the final formation speed (mean over vehicles) and its
   error from u_d;
+- on a path with corners (gcs_tools.shape): ``straight`` (largest cross-track and formation
+  error more than 100 m from a corner after 250 s) and ``turns`` (largest deviation of an
+  inter-vehicle distance from its designed value and smallest ratio of the two, near a corner);
+- with integral LOS: each vehicle's last current estimate (``final_current_estimate_ned_m_s``)
+  and the time after which |(e_y, e_z)| stays below 0.5 m (``cross_track_settle_time_0.5m_s``);
 - link statistics summed over the vehicles; wall-clock span of the recording, of the
   simulated part, and the real-time factor (simulated s per wall s) from the tlog's stamps.
 """
@@ -37,6 +42,7 @@ import numpy as np
 from comms.config import ConfigError
 from gcs_tools.analysis import (
     CROSS_TRACK_SETTLED,
+    CURRENT_VALUES,
     FORMATION_SETTLED,
     LINK_CAUSES,
     LINK_VALUES,
@@ -46,6 +52,7 @@ from gcs_tools.analysis import (
     load_run,
     settle_time,
 )
+from gcs_tools.shape import shape_figures
 from scenario.loader import load_scenario
 from scenario.model import Scenario
 
@@ -55,10 +62,11 @@ CSV_COLUMNS = (
     "t_s", "sysid", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s", "speed_m_s",
     "v_path_m_s", "roll_rad", "pitch_rad", "yaw_rad", "segment", "x_along_m", "xi_m",
     "e_y_m", "e_z_m", "e_norm_m", "u_c_m_s", "form_err_m", "formation_spread_m",
-    *LINK_VALUES, "wall_s",
+    *LINK_VALUES, "cur_n_m_s", "cur_e_m_s", "cur_d_m_s", "ilos_y_m", "ilos_z_m", "wall_s",
 )  # fmt: skip
 """``wall_s``: wall-clock time the sample was received, s since the Unix epoch (the tlog's
 stamps are simulated time: gcs_tools.tlog)."""
+TIGHT = 0.5  # m: the second, tighter settle threshold of the cross-track error
 
 
 def _num(value: float, decimals: int | None = None) -> float | None:
@@ -92,11 +100,21 @@ def _vehicle_summary(tr: Any, u_d: float) -> dict[str, Any]:
         "final_e_z_m": _num(tr.e_z[-1]),
         "max_cross_track_m": _num(np.max(e)),
         "cross_track_settle_time_s": _num(settle_time(tr.t, e, CROSS_TRACK_SETTLED), 3),
+        "cross_track_settle_time_0.5m_s": _num(settle_time(tr.t, e, TIGHT), 3),
         "final_speed_m_s": _num(speed),
         "final_speed_error_m_s": _num(speed - u_d),
         "final_depth_m": _num(tr.pos[-1, 2]),
         "link": {n: _num(_last_finite(tr.link[n]), 3) for n in LINK_VALUES if n in tr.link},
+        **_current_estimate(tr),
     }
+
+
+def _current_estimate(tr: Any) -> dict[str, Any]:
+    """The vehicle's last current estimate (integral LOS only; else nothing)."""
+    est = [_last_finite(tr.reported[n]) for n in ("cur_n", "cur_e", "cur_d")]
+    if not any(math.isfinite(v) for v in est):
+        return {}
+    return {"final_current_estimate_ned_m_s": [_num(v) for v in est]}
 
 
 def _formation_summary(run: RunLog, u_d: float) -> dict[str, Any]:
@@ -166,6 +184,7 @@ def summarize(run: RunLog, sc: Scenario, status: str = "completed",
         "link": _link_summary(run),
         "wall": wall,
     }
+    out.update(shape_figures(run.tracks, sc))
     if runner:
         out["runner"] = runner
     return out
@@ -194,7 +213,8 @@ def write_csv(run: RunLog, path: Path) -> int:
                 tr.att[:, 0], tr.att[:, 1], tr.att[:, 2], tr.k, tr.x, tr.xi,
                 tr.e_y, tr.e_z, tr.e_norm, tr.reported["u_c"], tr.reported["form_err"],
                 np.array([spread_at.get(int(m), math.nan) for m in ms]),
-                *(tr.link[n] for n in LINK_VALUES), tr.wall,
+                *(tr.link[n] for n in LINK_VALUES),
+                *(tr.reported[n] for n in CURRENT_VALUES), tr.wall,
             ]  # fmt: skip
             for t, *rest, wall in zip(*cols, strict=True):
                 w.writerow([f"{t:.3f}", *(_cell(v) for v in rest), f"{wall:.3f}"])

@@ -135,28 +135,37 @@ def pitch_reference(
     w_dot: float,
     k_theta: float,
     delta: float,
+    sigma: float = 0.0,
+    c: float = 0.0,
 ) -> PitchReference:
-    """theta_los (3.16), q_d (3.19) and q_d_dot by the chain rule.
+    """theta_los (3.16), q_d (3.19) and q_d_dot by the chain rule; with ``sigma`` > 0 the
+    integral LOS angle theta_d = atan((e_z + c) / Delta) of laws.ilos (ILOS-3),
+    c = sigma z_int.
 
-    With a = Delta / (e_z^2 + Delta^2) and e_z_dot = -u sin(theta) + w cos(theta) (3.15):
-        q_d     = a e_z_dot - k_theta theta_tilde                                   (3.19)
-        q_d_dot = a_dot e_z_dot + a e_z_ddot - k_theta (q - a e_z_dot)
-        a_dot   = -2 e_z e_z_dot a / (e_z^2 + Delta^2)
+    With s = e_z + c, a = Delta / (s^2 + Delta^2), e_z_dot = -u sin(theta) + w cos(theta) (3.15):
+        q_d     = a s_dot - k_theta theta_tilde                                     (3.19)
+        q_d_dot = a_dot s_dot + a s_ddot - k_theta (q - a s_dot)
+        a_dot   = -2 s s_dot a / (s^2 + Delta^2)
         e_z_ddot = -u_dot sin(theta) + w_dot cos(theta) - q (u cos(theta) + w sin(theta))
-    using theta_dot = q (3.3d).
+        s_dot = e_z_dot + c_dot, c_dot = sigma a e_z (ILOS-4),
+        c_ddot = sigma (a_dot e_z + a e_z_dot)
+    using theta_dot = q (3.3d). sigma = c = 0 is the paper's law, bit for bit.
     """
     st = math.sin(theta)
     ct = math.cos(theta)
     e_z_dot = -u * st + w * ct
-    den = e_z * e_z + delta * delta
+    s = e_z + c
+    den = s * s + delta * delta
     a = delta / den
-    theta_los = los_pitch(e_z, delta)
-    theta_los_dot = a * e_z_dot
+    s_dot = e_z_dot + sigma * a * e_z
+    theta_los = los_pitch(s, delta)
+    theta_los_dot = a * s_dot
     theta_tilde = theta - theta_los
     q_d = theta_los_dot - k_theta * theta_tilde
     e_z_ddot = -u_dot * st + w_dot * ct - q * (u * ct + w * st)
-    a_dot = -2.0 * e_z * e_z_dot * a / den
-    theta_los_ddot = a_dot * e_z_dot + a * e_z_ddot
+    a_dot = -2.0 * s * s_dot * a / den
+    s_ddot = e_z_ddot + sigma * (a_dot * e_z + a * e_z_dot)
+    theta_los_ddot = a_dot * s_dot + a * s_ddot
     q_d_dot = theta_los_ddot - k_theta * (q - theta_los_dot)
     return PitchReference(theta_los, theta_los_dot, theta_tilde, q_d, q_d_dot, e_z_dot)
 
@@ -180,31 +189,39 @@ def yaw_reference(
     w_dot: float,
     k_psi: float,
     delta: float,
+    sigma: float = 0.0,
+    c: float = 0.0,
 ) -> YawReference:
-    """psi_los (3.16), r_d (3.37) and r_d_dot by the chain rule.
+    """psi_los (3.16), r_d (3.37) and r_d_dot by the chain rule; with ``sigma`` > 0 the
+    integral LOS angle psi_d = -atan((e_y + c) / Delta) of laws.ilos (ILOS-1), c = sigma y_int.
 
-    With b = Delta / (e_y^2 + Delta^2), e_y_dot from (3.15) and E = b e_y_dot + k_psi psi_tilde:
+    With s = e_y + c, b = Delta / (s^2 + Delta^2), e_y_dot from (3.15), s_dot = e_y_dot + c_dot
+    (c_dot = sigma b e_y, (ILOS-2)) and E = b s_dot + k_psi psi_tilde:
         r_d     = -cos(theta) E                                                     (3.37)
         r_d_dot = sin(theta) q E - cos(theta) E_dot
-        cos(theta) E_dot = cos(theta) b_dot e_y_dot + b cos(theta) e_y_ddot
-                           + k_psi (r + cos(theta) b e_y_dot)
-    using psi_dot = r / cos(theta) (3.3e), psi_los_dot = -b e_y_dot and
+        cos(theta) E_dot = cos(theta) b_dot s_dot + b cos(theta) s_ddot
+                           + k_psi (r + cos(theta) b s_dot)
+    using psi_dot = r / cos(theta) (3.3e), psi_los_dot = -b s_dot, c_ddot = sigma (b_dot e_y +
+    b e_y_dot) and
         cos(theta) e_y_ddot = cos(theta) (u_dot s_psi c_theta + v_dot c_psi + w_dot s_theta s_psi)
                               + cos(theta) q s_psi (w c_theta - u s_theta)
                               + r (u c_psi c_theta - v s_psi + w s_theta c_psi),
-    so no 1/cos(theta) appears. psi_tilde is wrapped to (-pi, pi] (shortest turn).
+    so no 1/cos(theta) appears. psi_tilde is wrapped to (-pi, pi] (shortest turn). sigma = c = 0
+    is the paper's law, bit for bit.
     """
     st = math.sin(theta)
     ct = math.cos(theta)
     sp = math.sin(psi)
     cp = math.cos(psi)
     e_y_dot = u * sp * ct + v * cp + w * st * sp
-    den = e_y * e_y + delta * delta
+    s = e_y + c
+    den = s * s + delta * delta
     b = delta / den
-    psi_los = los_yaw(e_y, delta)
-    psi_los_dot = -b * e_y_dot
+    s_dot = e_y_dot + sigma * b * e_y
+    psi_los = los_yaw(s, delta)
+    psi_los_dot = -b * s_dot
     psi_tilde = wrap_pi(psi - psi_los)
-    big_e = b * e_y_dot + k_psi * psi_tilde
+    big_e = b * s_dot + k_psi * psi_tilde
     r_d = -ct * big_e
     x_dot = u * cp * ct - v * sp + w * st * cp  # (3.3a)
     ct_e_y_ddot = (
@@ -212,8 +229,9 @@ def yaw_reference(
         + ct * q * sp * (w * ct - u * st)
         + r * x_dot
     )
-    b_dot = -2.0 * e_y * e_y_dot * b / den
-    ct_big_e_dot = ct * b_dot * e_y_dot + b * ct_e_y_ddot + k_psi * (r + ct * b * e_y_dot)
+    b_dot = -2.0 * s * s_dot * b / den
+    ct_s_ddot = ct_e_y_ddot + ct * sigma * (b_dot * e_y + b * e_y_dot)
+    ct_big_e_dot = ct * b_dot * s_dot + b * ct_s_ddot + k_psi * (r + ct * b * s_dot)
     r_d_dot = st * q * big_e - ct_big_e_dot
     return YawReference(psi_los, psi_los_dot, psi_tilde, r_d, r_d_dot, e_y_dot)
 
@@ -223,6 +241,17 @@ def yaw_law(f_r: float, r: float, r_d: float, r_d_dot: float, k_r: float) -> flo
     return r_d_dot - f_r - k_r * (r - r_d)
 
 
+@dataclass(frozen=True, slots=True)
+class IntegralLos:
+    """The integral LOS terms of one step (laws.ilos): gains sigma_y, sigma_z (m/s) and the
+    integral terms c_y = sigma_y y_int, c_z = sigma_z z_int (m)."""
+
+    sigma_y: float = 0.0
+    c_y: float = 0.0
+    sigma_z: float = 0.0
+    c_z: float = 0.0
+
+
 def cross_track_control(
     s: PathRelative,
     u_c: float,
@@ -230,19 +259,36 @@ def cross_track_control(
     gains: CrossTrackGains,
     model: NominalModel,
     f: Vec5 | None = None,
+    ilos: IntegralLos | None = None,
+    u_r: float | None = None,
+    omega_p: float = 0.0,
 ) -> CrossTrackOutput:
     """All three laws for one control step.
 
     ``u_c``, ``u_c_dot``: commanded surge speed and its derivative from the coordination law
-    (3.51). ``f`` may be passed if already computed as ``model.f(u, v, w, q, r, theta_ned)``.
+    (3.51). ``f`` may be passed if already computed as ``model.f(u, v, w, q, r, theta_ned)``;
+    in a current it is f of the water-relative velocity nu_r (Fossen 2011, Property 8.1: the
+    model in nu_r), and ``u_r`` is the surge speed through the water that (3.17) then tracks.
+    ``ilos``: integral LOS terms (None: the paper's (3.16)). ``omega_p``: turn rate of the path
+    frame (rad/s, positive to starboard; 0 on a straight line): on a turn arc (3.37) is applied
+    in the turning frame, i.e. with the yaw rate relative to it, r - cos(theta) omega_p, and
+    r_d = r_d' + cos(theta) omega_p (the path rate's own derivative is neglected; it is zero
+    along an arc flown at constant speed).
     """
     if f is None:
         f = model.f(s.u, s.v, s.w, s.q, s.r, s.theta_ned)
     f_u, _, _, f_q, f_r = f
-    tau_bar_u = surge_law(f_u, s.u, u_c, u_c_dot, gains.k_u)
+    u_w = s.u if u_r is None else u_r
+    tau_bar_u = surge_law(f_u, u_w, u_c, u_c_dot, gains.k_u)
+    il = ilos if ilos is not None else _NO_ILOS
     pitch = pitch_reference(
-        s.e_z, s.theta, s.u, s.w, s.q, s.u_dot, s.w_dot, gains.k_theta, gains.delta
+        s.e_z, s.theta, s.u, s.w, s.q, s.u_dot, s.w_dot, gains.k_theta, gains.delta,
+        il.sigma_z, il.c_z,
     )
+    r_rel = s.r
+    if omega_p != 0.0:
+        ct = math.cos(s.theta)
+        r_rel = s.r - ct * omega_p
     yaw = yaw_reference(
         s.e_y,
         s.theta,
@@ -251,15 +297,21 @@ def cross_track_control(
         s.v,
         s.w,
         s.q,
-        s.r,
+        r_rel,
         s.u_dot,
         s.v_dot,
         s.w_dot,
         gains.k_psi,
         gains.delta,
+        il.sigma_y,
+        il.c_y,
     )
+    r_d, r_d_dot = yaw.r_d, yaw.r_d_dot
+    if omega_p != 0.0:
+        r_d += ct * omega_p
+        r_d_dot -= math.sin(s.theta) * s.q * omega_p
     tau_bar_q = pitch_law(f_q, s.q, pitch.q_d, pitch.q_d_dot, gains.k_q)
-    tau_bar_r = yaw_law(f_r, s.r, yaw.r_d, yaw.r_d_dot, gains.k_r)
+    tau_bar_r = yaw_law(f_r, s.r, r_d, r_d_dot, gains.k_r)
     return CrossTrackOutput(
         tau_bar_u=tau_bar_u,
         tau_bar_q=tau_bar_q,
@@ -267,17 +319,20 @@ def cross_track_control(
         theta_los=pitch.theta_los,
         psi_los=yaw.psi_los,
         q_d=pitch.q_d,
-        r_d=yaw.r_d,
+        r_d=r_d,
         theta_tilde=pitch.theta_tilde,
         psi_tilde=yaw.psi_tilde,
-        u_tilde=s.u - u_c,
+        u_tilde=u_w - u_c,
         q_tilde=s.q - pitch.q_d,
-        r_tilde=s.r - yaw.r_d,
+        r_tilde=s.r - r_d,
         q_d_dot=pitch.q_d_dot,
-        r_d_dot=yaw.r_d_dot,
+        r_d_dot=r_d_dot,
         theta_los_dot=pitch.theta_los_dot,
         psi_los_dot=yaw.psi_los_dot,
         e_y_dot=yaw.e_y_dot,
         e_z_dot=pitch.e_z_dot,
         f=f,
     )
+
+
+_NO_ILOS = IntegralLos()

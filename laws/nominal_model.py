@@ -262,6 +262,19 @@ class NominalModel:
         return (f"{delta:g} m breaks U_max < Delta/C of Theorem 3.4 (needs > "
                 f"{need:.2f} m)")
 
+    def min_turn_radius(self, margin: float = 2.0) -> float:
+        """The tightest radius (m) the vehicle should be asked to fly (scenario.turns):
+        ``margin`` times the steady turn at full rudder of the linearized sway/yaw balance
+        0 = Y_uv u v + (Y_ur - m) u r + Y_uudr u^2 delta_r and
+        0 = N_uv u v + N_ur u r + N_uudr u^2 delta_r (the radius u / r does not depend on u;
+        11.7 m for REMUS with the default margin, which leaves the yaw loop rudder to correct
+        errors with)."""
+        a11, a12 = self.Y_uv, self.Y_ur - self.m
+        a21, a22 = self.N_uv, self.N_ur
+        b1, b2 = -self.Y_uudr * self.DELTA_MAX, -self.N_uudr * self.DELTA_MAX
+        r_per_u = (a11 * b2 - a21 * b1) / (a11 * a22 - a12 * a21)
+        return margin / abs(r_per_u)
+
 
 def _steady_ratio(
     lin_vel: float,

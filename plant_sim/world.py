@@ -13,6 +13,7 @@ import numpy as np
 from comms.hil import SensorSample
 from geometry.path import Path
 from plant_sim import dynamics as dyn
+from plant_sim.ocean import OceanCurrent
 from plant_sim.remus100 import params_to_array, remus100
 from plant_sim.sensors import SensorNoise, euler_to_quaternion
 from scenario.model import Scenario
@@ -60,7 +61,8 @@ class World:
         n = len(self.ids)
         self.cmd = np.zeros((n, 3))  # physical commands (T, delta_s, delta_r)
         self._t_max, self._delta_max = self.vehicle.T_max, self.vehicle.delta_max
-        self.current = np.asarray(sc.ocean_current, dtype=float)
+        self.ocean = OceanCurrent(sc.ocean_current, sc.ocean_gauss_markov)
+        self.current = self.ocean.ned  # NED m/s, held over each step (plant_sim.ocean)
         self.noise = SensorNoise(enabled=sc.sensors.noise, seed=sc.sensors.seed)
 
     def set_command(self, index: int, pitch: float, yaw: float, thrust: float) -> bool:
@@ -94,6 +96,8 @@ class World:
 
     def advance(self, dt: float) -> None:
         dyn.step_fleet(self.states, self.cmd, dt, self.params, self.current)
+        if self.ocean.varying:
+            self.current = self.ocean.step(dt)
 
     def navigation(self) -> list[list[float]]:
         """Every vehicle's ideal navigation solution now, as rows of plain floats in

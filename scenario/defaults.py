@@ -50,6 +50,16 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("controller.k_r", "CTL_KR", "k_r", 50.0, "yaw-rate gain k_r of (3.40), 1/s"),
     Tunable("controller.lookahead", "LOS_DELTA", "delta", 20.0,
             "LOS lookahead Delta of (3.16), m (not in the paper)"),
+    Tunable("controller.guidance", "LOS_GUIDE", "guidance", 0.0,
+            "guidance: 0 = los, the paper's (3.16); 1 = ilos, integral LOS (laws.ilos); the "
+            "scenario says los | ilos"),
+    Tunable("controller.sigma_y", "LOS_SIGMA_Y", "sigma_y", 0.5,
+            "integral LOS gain sigma_y (horizontal plane), m/s (ilos only; not in the paper)"),
+    Tunable("controller.sigma_z", "LOS_SIGMA_Z", "sigma_z", 0.5,
+            "integral LOS gain sigma_z (vertical plane), m/s (ilos only; not in the paper)"),
+    Tunable("turn_radius", "LOS_TURN_R", "R", 0.0,
+            "radius of the turn arcs at level corners, m; 0 = sharp corners (the scenario's "
+            "default comes from the vehicle and the formation, scenario.turns)"),
     Tunable("controller.u_min", "VEH_UMIN", "U_min", 0.5,
             "speed envelope U_min of (3.49), m/s (not in the paper)"),
     Tunable("controller.u_max", "VEH_UMAX", "U_max", 3.0,

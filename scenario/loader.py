@@ -16,9 +16,15 @@ Defaults (:mod:`scenario.defaults`; Section 3.6 of the paper where it gives a va
 - ``formation`` {a 1.0, links: the complete graph with gamma_ij = 4 (the paper's)};
 - ``controller`` {k_u 10, k_theta 3, k_q 50, k_psi 3.5, k_r 50 (the paper's gains of
   (3.17), (3.19)/(3.22), (3.37)/(3.40)), lookahead Delta 20 m, u_min 0.5, u_max 3.0
-  (the speed envelope (U_min, U_max) of (3.49))};
+  (the speed envelope (U_min, U_max) of (3.49)), guidance ``los`` (the paper's (3.16); ``ilos``:
+  integral LOS, laws.ilos) with integral gains sigma_y 0.5, sigma_z 0.5 m/s (ilos only)};
 - per vehicle: ``offset`` [0, 0, 0], ``start`` {along 0, cross_track [0, 0], u 0.5};
-- ``comms``: see :func:`comms.config.parse_comms`; ``ocean`` {current [0, 0, 0]};
+- ``turn_radius``: radius (m) of the turn arcs at level corners (scenario.turns: a default
+  from the vehicle and the formation, or 0, sharp corners);
+- ``comms``: see :func:`comms.config.parse_comms`; ``ocean`` {current [0, 0, 0] (constant, NED
+  m/s), or ``gauss_markov`` {speed 0.3, speed_sigma 0.05, speed_max 0.4, direction 90,
+  direction_sigma 10, vertical 0, vertical_sigma 0, time_constant 300, seed 1}
+  (scenario.currents, plant_sim.ocean)};
   ``sensors`` {noise false, seed 1}.
 
 The linkage (Section 3.5, Theorem 3.5) and the speed condition (3.50) are checked here with
@@ -43,6 +49,7 @@ from geometry.path import above_surface, segment_problem
 from laws.linkage import validate_gamma, validate_speed
 from laws.nominal_model import NominalModel
 from scenario import checks as C
+from scenario.currents import check_current, parse_ocean
 from scenario.defaults import (
     CONTROL_RATE,
     DURATION,
@@ -56,6 +63,7 @@ from scenario.defaults import (
     default,
 )
 from scenario.model import (
+    GUIDANCE,
     Controller,
     FormationSpec,
     Link,
@@ -65,6 +73,7 @@ from scenario.model import (
     Start,
     VehicleSpec,
 )
+from scenario.turns import default_turn_radius, turn_radius_problem
 from scenario.waypoints import WaypointFileError, read_wpl, to_ned
 
 VEHICLE_MODELS = ("remus100",)
@@ -76,7 +85,7 @@ DEFAULT_ORIGIN = Origin(ORIGIN_LAT, ORIGIN_LON, ORIGIN_ALT)
 
 TOP_KEYS = (
     "name", "duration", "vehicle", "control_rate", "origin", "path", "speed", "formation",
-    "controller", "vehicles", "comms", "ocean", "sensors", "autopilot",
+    "controller", "vehicles", "comms", "ocean", "sensors", "autopilot", "turn_radius",
 )  # fmt: skip
 REQUIRED = ("path", "speed", "vehicles")
 
@@ -167,10 +176,25 @@ def _parse_path(value: Any, base_dir: Path, origin: Origin) -> tuple[Point, ...]
     return points
 
 
+MAX_SIGMA = 5.0  # m/s: an integral LOS gain beyond this is a typo (Caharija et al. need sigma < U)
+
+
+def _guidance(value: Any, key: str) -> str:
+    if value not in GUIDANCE:
+        raise ConfigError(key, f"expected one of {', '.join(GUIDANCE)}, got {C.describe(value)}")
+    return str(value)
+
+
+def _sigma(value: Any, key: str) -> float:
+    return C.number(value, key, lo=0.0, hi=MAX_SIGMA)
+
+
 def _parse_controller(data: Mapping[str, Any]) -> Controller:
     names = tuple(Controller.__dataclass_fields__)
     section = C.section(data, "controller", "controller", names)
-    ctl = C.fields(Controller, section, "controller", dict.fromkeys(names, C.positive))
+    checks: dict[str, C.Check] = dict.fromkeys(names, C.positive)
+    checks.update(guidance=_guidance, sigma_y=_sigma, sigma_z=_sigma)
+    ctl = C.fields(Controller, section, "controller", checks)
     if ctl.u_max <= ctl.u_min:
         key = "controller.u_max" if "u_max" in section else "controller.u_min"
         raise ConfigError(key, f"need u_min < u_max, got u_min {ctl.u_min:g}, u_max {ctl.u_max:g}")
@@ -325,9 +349,8 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         raise ConfigError("speed", str(e)) from None
     comms = parse_comms(top.get("comms"), "comms")
     check_tdma(comms, len(ids))  # acoustic TDMA slots must hold a frame + its delay
-    ocean = C.section(top, "ocean", "ocean", ("current",))
-    current = C.point(ocean["current"], "ocean.current") if "current" in ocean else (0.0, 0.0, 0.0)
-    return Scenario(
+    current, gauss_markov = parse_ocean(top)
+    sc = Scenario(
         name=name,
         duration=duration,
         vehicle=vehicle,
@@ -342,7 +365,16 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         ocean_current=current,
         sensors=_parse_sensors(top),
         nominal=nominal,
+        ocean_gauss_markov=gauss_markov,
     )
+    check_current(sc)
+    if "turn_radius" not in top:
+        return dataclasses.replace(sc, turn_radius=default_turn_radius(sc))
+    radius = C.number(top["turn_radius"], "turn_radius", lo=0.0)
+    problem = turn_radius_problem(sc, radius)
+    if problem is not None:
+        raise ConfigError("turn_radius", problem)
+    return dataclasses.replace(sc, turn_radius=radius)
 
 
 class _StrictLoader(yaml.SafeLoader):

@@ -7,6 +7,7 @@ class the autopilot converts global waypoints with.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -17,8 +18,8 @@ from geometry.geodesy import Origin
 from laws.linkage import gamma_matrix
 from scenario.defaults import SENSOR_SEED, START_U, default
 
-__all__ = ["Controller", "FormationSpec", "Link", "Origin", "Point", "Scenario", "Sensors",
-           "Start", "VehicleSpec"]
+__all__ = ["GUIDANCE", "Controller", "FormationSpec", "GaussMarkov", "Link", "Origin", "Point",
+           "Scenario", "Sensors", "Start", "VehicleSpec"]
 
 Point = tuple[float, float, float]
 Link = tuple[int, int, float]
@@ -55,6 +56,38 @@ class Controller:
     lookahead: float = default("controller.lookahead")
     u_min: float = default("controller.u_min")
     u_max: float = default("controller.u_max")
+    guidance: str = "los"
+    sigma_y: float = default("controller.sigma_y")
+    sigma_z: float = default("controller.sigma_z")
+
+
+GUIDANCE = ("los", "ilos")
+"""``controller.guidance``: the paper's LOS (3.16), or integral LOS (laws.ilos); the parameter
+LOS_GUIDE holds the index."""
+
+
+@dataclass(frozen=True)
+class GaussMarkov:
+    """``ocean.gauss_markov``: a first-order Gauss-Markov current (plant_sim.ocean; SI units,
+    degrees). speed, speed_sigma, speed_max: mean, stationary std and upper clip of the
+    horizontal speed (m/s); direction, direction_sigma: mean and std of the direction the water
+    flows towards (deg clockwise from north); vertical, vertical_sigma: mean and std of the
+    vertical velocity (m/s, down positive); time_constant T = 1/mu (s); seed of the draws."""
+
+    speed: float = 0.3
+    speed_sigma: float = 0.05
+    speed_max: float = 0.4
+    direction: float = 90.0
+    direction_sigma: float = 10.0
+    vertical: float = 0.0
+    vertical_sigma: float = 0.0
+    time_constant: float = 300.0
+    seed: int = 1
+
+    def max_speed(self) -> float:
+        """Largest current speed the process reaches (m/s): the horizontal clip and a
+        four-sigma vertical excursion."""
+        return math.hypot(self.speed_max, abs(self.vertical) + 4.0 * self.vertical_sigma)
 
 
 @dataclass(frozen=True)
@@ -102,6 +135,17 @@ class Scenario:
     sensors: Sensors
     nominal: tuple[tuple[str, float], ...] = ()
     """Overrides of the autopilots' nominal design model (a configured model mismatch)."""
+    ocean_gauss_markov: GaussMarkov | None = None
+    """The varying current (``ocean.gauss_markov``); None: the constant ``ocean_current``."""
+    turn_radius: float = 0.0
+    """Radius R (m) of the reference path's turn arcs at level corners (geometry.turn_path);
+    0: sharp corners."""
+
+    def max_current(self) -> float:
+        """The fastest the current gets (m/s)."""
+        if self.ocean_gauss_markov is not None:
+            return self.ocean_gauss_markov.max_speed()
+        return math.sqrt(sum(c * c for c in self.ocean_current))
 
     @property
     def ids(self) -> tuple[int, ...]:

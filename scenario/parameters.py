@@ -7,13 +7,14 @@ to its parameter.
 from __future__ import annotations
 
 from scenario.defaults import BY_KEY
-from scenario.model import Scenario
+from scenario.model import GUIDANCE, Scenario
 
 UPLOAD_ORDER = (
     "controller.u_min", "controller.u_max", "formation.a", "speed",
     "offset", "links",
     "controller.k_u", "controller.k_theta", "controller.k_q", "controller.k_psi",
     "controller.k_r", "controller.lookahead",
+    "controller.sigma_y", "controller.sigma_z", "controller.guidance", "turn_radius",
 )  # fmt: skip
 """The speed envelope and the bound a go before u_d, so an autopilot that checks (3.50) on
 every set sees consistent values."""
@@ -21,11 +22,16 @@ every set sees consistent values."""
 
 def scenario_value(sc: Scenario, key: str) -> float:
     """The value of a :data:`~scenario.defaults.TUNABLES` key (``speed``, ``formation.a``,
-    ``controller.<name>``) in the resolved scenario."""
+    ``turn_radius``, ``controller.<name>``) in the resolved scenario, as its parameter holds
+    it (``controller.guidance``: its index in scenario.model.GUIDANCE)."""
     if key == "speed":
         return sc.speed
     if key == "formation.a":
         return sc.formation.a
+    if key == "turn_radius":
+        return sc.turn_radius
+    if key == "controller.guidance":
+        return float(GUIDANCE.index(sc.controller.guidance))
     section, name = key.split(".")
     assert section == "controller", key
     return float(getattr(sc.controller, name))

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -37,9 +38,11 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
             for v in sc.vehicles
         ],
         "comms": sc.comms.as_dict(),
-        "ocean": {"current": list(sc.ocean_current)},
+        "ocean": ({"current": list(sc.ocean_current)} if sc.ocean_gauss_markov is None else
+                  {"gauss_markov": dataclasses.asdict(sc.ocean_gauss_markov)}),
         "sensors": {"noise": sc.sensors.noise, "seed": sc.sensors.seed},
         "autopilot": {"nominal": dict(sc.nominal)},
+        "turn_radius": sc.turn_radius,
     }
 
 

@@ -9,7 +9,7 @@ import dataclasses
 from autopilot.params import PARAM_DEFS, ParamStore, cross_track_gains
 from scenario.defaults import BY_KEY, GAIN_PARAMS, TUNABLES
 from scenario.loader import parse_scenario
-from scenario.model import Controller
+from scenario.model import GUIDANCE, Controller
 from scenario.parameters import scenario_value, vehicle_parameters
 from tests.helpers import ROOT
 
@@ -26,7 +26,10 @@ def test_parameter_table_takes_its_defaults_from_the_tunables():
 def test_scenario_defaults_are_the_tunables():
     ctl = Controller()
     for field in dataclasses.fields(Controller):
-        assert getattr(ctl, field.name) == BY_KEY[f"controller.{field.name}"].default
+        value = getattr(ctl, field.name)
+        if field.name == "guidance":  # a word in the scenario, its index as a parameter
+            value = float(GUIDANCE.index(value))
+        assert value == BY_KEY[f"controller.{field.name}"].default
     sc = parse_scenario(MINIMAL)
     assert sc.formation.a == BY_KEY["formation.a"].default
     for t in TUNABLES:
@@ -47,12 +50,16 @@ def test_gains_come_from_the_parameters_by_symbol():
 def test_a_scenarios_values_reach_the_parameter_of_the_same_quantity():
     data = {**MINIMAL, "speed": 1.7, "formation": {"a": 0.6},
             "controller": {"k_u": 11.0, "k_theta": 2.5, "k_q": 40.0, "k_psi": 3.0, "k_r": 45.0,
-                           "lookahead": 25.0, "u_min": 0.4, "u_max": 2.9}}
+                           "lookahead": 25.0, "u_min": 0.4, "u_max": 2.9, "guidance": "ilos",
+                           "sigma_y": 0.3, "sigma_z": 0.2},
+            "turn_radius": 30.0}
     sc = parse_scenario(data)
     params = dict(vehicle_parameters(sc, 1))
     for t in TUNABLES:
         section, _, name = t.key.partition(".")
         given = data[section] if not name else data[section][name]
+        if t.key == "controller.guidance":
+            given = float(GUIDANCE.index(given))
         assert params[t.param] == given, t.key
 
 

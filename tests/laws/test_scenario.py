@@ -83,7 +83,7 @@ def test_minimal_scenario_gets_every_default(tmp_path: Path) -> None:
     d = scenario_to_dict(sc)
     assert set(d) == {
         "name", "duration", "vehicle", "control_rate", "origin", "path", "speed", "formation",
-        "controller", "vehicles", "comms", "ocean", "sensors", "autopilot",
+        "controller", "vehicles", "comms", "ocean", "sensors", "autopilot", "turn_radius",
     }  # fmt: skip
 
 

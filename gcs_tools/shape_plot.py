@@ -1,0 +1,108 @@
+"""A figure of a formation on a path with corners, from a run folder's tlog and scenario:
+(a) the trajectories (east horizontal, north vertical, equal aspect) over the reference path with
+its turn arcs, (b) the cross-track error norm of each vehicle, (c) the deviation of every
+inter-vehicle distance from its designed value, with the turns shaded (gcs_tools.shape).
+
+``python -m gcs_tools.shape_plot RUN_DIR OUT.png``
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gcs_tools.analysis import load_run  # noqa: E402
+from gcs_tools.shape import CORNER_CLEARANCE, corners  # noqa: E402
+from geometry.path import Path as MissionPath  # noqa: E402
+from geometry.turn_path import Arc, TurnPath  # noqa: E402
+from scenario.loader import load_scenario  # noqa: E402
+from scenario.model import Scenario  # noqa: E402
+
+
+def _reference(sc: Scenario) -> np.ndarray:
+    """Points (north, east) of the reference path, arcs included."""
+    tp = TurnPath(MissionPath(sc.path), sc.turn_radius)
+    pts: list[tuple[float, float]] = []
+    for p in tp.pieces:
+        if isinstance(p, Arc):
+            for f in np.linspace(0.0, 1.0, 30):
+                chi = p.chi0 + p.sign * f * p.angle
+                pts.append((p.center[0] + p.sign * p.radius * np.sin(chi),
+                            p.center[1] - p.sign * p.radius * np.cos(chi)))
+        else:
+            pts += [(p.start[0], p.start[1]), (p.end[0], p.end[1])]
+    return np.array(pts)
+
+
+def plot_shape(run_dir: Path, out: Path) -> Path:
+    sc = load_scenario(run_dir / "scenario.yaml")
+    run = load_run(str(run_dir / "telemetry.tlog"), sc)
+    tracks = [(j, tr) for j, tr in run.tracks.items() if len(tr.t)]
+    fig = plt.figure(figsize=(11.0, 7.5))
+    ax_xy = fig.add_subplot(1, 2, 1)
+    ax_e = fig.add_subplot(2, 2, 2)
+    ax_d = fig.add_subplot(2, 2, 4)
+    ref = _reference(sc)
+    ax_xy.plot(ref[:, 1], ref[:, 0], "k--", lw=0.8, label="reference path")
+    for n, (j, tr) in enumerate(tracks):
+        ax_xy.plot(tr.pos[:, 1], tr.pos[:, 0], f"C{n}", lw=1.0,
+                   label=f"vehicle {j} (D_y = {sc.vehicle_spec(j).offset[1]:g} m)")
+        ax_e.semilogy(tr.t, np.maximum(tr.e_norm, 1e-3), f"C{n}", lw=0.8, label=f"vehicle {j}")
+    ax_xy.set_aspect("equal")
+    ax_xy.set_xlabel("east (m)")
+    ax_xy.set_ylabel("north (m)")
+    ax_xy.set_title(f"(a) {sc.name}: trajectories, turn radius {sc.turn_radius:g} m", fontsize=9)
+    ax_xy.legend(fontsize=7, loc="best")
+    # Turns: the reference point within CORNER_CLEARANCE of a corner.
+    if tracks:
+        t0 = tracks[0][1]
+        ref_x = np.mean([np.interp(t0.t, tr.t, tr.xi) for _, tr in tracks], axis=0)
+        near = np.zeros(len(t0.t), dtype=bool)
+        for a, b in corners(sc):
+            near |= (ref_x > a - CORNER_CLEARANCE) & (ref_x < b + CORNER_CLEARANCE)
+        for ax in (ax_e, ax_d):
+            ax.fill_between(t0.t, 0, 1, where=near, color="0.9", transform=ax.get_xaxis_transform(),
+                            label="within 100 m of a corner")
+    for (a, ta), (b, tb) in itertools.combinations(tracks, 2):
+        design = float(np.linalg.norm(np.subtract(sc.vehicle_spec(a).offset,
+                                                  sc.vehicle_spec(b).offset)))
+        common, ia, ib = np.intersect1d(np.round(ta.t * 1e3), np.round(tb.t * 1e3),
+                                        return_indices=True)
+        d = np.linalg.norm(ta.pos[ia] - tb.pos[ib], axis=1)
+        ax_d.plot(common * 1e-3, d - design, lw=0.8, label=f"{a}-{b} (design {design:g} m)")
+    ax_e.set_title("(b) cross-track error |(e_y, e_z)|", fontsize=9)
+    ax_e.set_ylabel("m")
+    ax_d.set_title("(c) distance between vehicles minus its design", fontsize=9)
+    ax_d.set_xlabel("simulated time (s)")
+    ax_d.set_ylabel("m")
+    for ax in (ax_e, ax_d):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m gcs_tools.shape_plot", description=__doc__)
+    ap.add_argument("run_dir", type=Path, help="a run folder of mission.py")
+    ap.add_argument("out", type=Path, help="the PNG to write")
+    args = ap.parse_args(argv)
+    print(plot_shape(args.run_dir, args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
