@@ -25,7 +25,9 @@ def test_vehicle_parameters_follow_the_scenario() -> None:
     assert params["FORM_G_1"] == 4.0 and params["FORM_G_3"] == 4.0 and "FORM_G_2" not in params
     assert params["CTL_KPSI"] == 3.5 and params["LOS_DELTA"] == 20.0
     assert params["VEH_UMIN"] == 0.5 and params["VEH_UMAX"] == 3.0
-    assert len(params) == 15
+    assert params["LOS_GUIDE"] == 0.0 and params["LOS_TURN_R"] == 0.0  # los, one straight line
+    assert params["LOS_SIGMA_Y"] == 0.5 and params["LOS_SIGMA_Z"] == 0.5
+    assert len(params) == 19
 
 
 def test_launcher_command_lines() -> None:
