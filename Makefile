@@ -16,6 +16,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	@# Compile the plant's numba kernels once (cached in plant_sim/__pycache__), so the first
+	@# run on a busy machine does not spend its start-up deadlines compiling.
+	$(PY) -m bench.inprocess $(SCENARIO) --duration 1 > /dev/null
 	touch $(STAMP)
 
 demo: $(STAMP)

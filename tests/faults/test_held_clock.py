@@ -86,7 +86,7 @@ def test_armed_vehicle_says_whom_the_held_clock_waits_for(tmp_path):
             ack = upload(gcs, 1, [item_int(gcs.mav, 1, k, *p) for k, p in enumerate(PATH)],
                          timeout=10.0)
             assert ack is not None and ack.type == M.MAV_MISSION_ACCEPTED
-            deadline = time.monotonic() + 20.0  # until the plant's first state has arrived
+            deadline = time.monotonic() + 60.0  # until the plant's first state has arrived
             while gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) != M.MAV_RESULT_ACCEPTED:
                 assert time.monotonic() < deadline, procs.log("autopilot-1")
                 time.sleep(0.2)

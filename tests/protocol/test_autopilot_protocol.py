@@ -124,7 +124,8 @@ def vehicle(tmp_path_factory) -> Iterator[tuple[int, int]]:
                               stderr=open(tmp / f"p{i}.log", "w")) for i, c in enumerate(cmds)]
     try:
         g = Gcs(gcs[1])
-        deadline = time.monotonic() + 20
+        # A cold numba cache makes the plant's first start take over 20 s on a busy machine.
+        deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             g.send(g.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
             if g.recv("HOME_POSITION", timeout=0.3) is not None:
