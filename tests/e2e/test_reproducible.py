@@ -3,7 +3,7 @@
 Unit level: the hand-over step of every neighbour sample does not depend on when the transport
 brings it (comms.arrivals, comms.channel), and a silent neighbour costs a bounded wait.
 End to end: two runs of one scenario, one at full speed and pinned, one paced (--max-speed 4)
-and unpinned, give byte-identical telemetry.csv (it has no wall-clock column), for the paper's
+and unpinned, give identical telemetry.csv (every column but the wall-clock ones), for the paper's
 perfect link and for a bursty lossy link with range-dependent latency.
 """
 
@@ -193,6 +193,14 @@ def _scenario(tmp: Path, comms: dict | None) -> Path:
     return path
 
 
+def _without_wall_columns(path: Path) -> list[dict[str, str]]:
+    """The rows of a telemetry.csv without the wall-clock columns (their names contain 'wall')."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    assert rows and "wall_s" in rows[0]  # the wall clock is there, and only it may differ
+    return [{k: v for k, v in r.items() if "wall" not in k} for r in rows]
+
+
 @pytest.mark.e2e
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize("comms", [None, BURSTY], ids=["paper", "bursty-range"])
@@ -201,11 +209,9 @@ def test_same_telemetry_at_full_speed_and_paced(tmp_path, comms):
     fast, *_ = run_mission(tmp_path / "fast", scenario, extra=["--duration", "20"])
     paced, *_ = run_mission(tmp_path / "paced", scenario,
                             extra=["--duration", "20", "--max-speed", "4", "--no-pin"])
-    with open(fast / "telemetry.csv") as f:
-        rows = list(csv.DictReader(f))
+    rows = _without_wall_columns(fast / "telemetry.csv")
     assert len(rows) >= 3 * 190  # 10 Hz, three vehicles, 20 s
-    assert not [c for c in rows[0] if "wall" in c]
-    assert (fast / "telemetry.csv").read_bytes() == (paced / "telemetry.csv").read_bytes()
+    assert rows == _without_wall_columns(paced / "telemetry.csv")
     # the link was used, and nothing was handed over late
     last = {int(r["sysid"]): r for r in rows}
     assert all(float(r["lnk_rx"]) > 0 and float(r["lnk_late"]) == 0 for r in last.values())

@@ -27,6 +27,7 @@ import pytest
 import yaml
 from pymavlink import mavutil
 
+from autopilot.params import PARAM_DEFS
 from gcs_tools.fleet import Fleet
 from geometry.geodesy import Origin
 from geometry.path import Path as MissionPath
@@ -136,7 +137,7 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
         try:
             mp.expect(r"Detected vehicle 1:1")
             count = int(mp.expect(r"Received (\d+) parameters").group(1))
-            assert count == 45  # the whole table: FORM_*, FORM_G_1..32, CTL_*, LOS_, VEH_
+            assert count == len(PARAM_DEFS)  # the whole parameter table
             assert mp.param("CTL_KPSI") == 3.5 and mp.param("FORM_UD") == 2.0
             mp.send(f"param set FORM_UD {U_D}")
             assert mp.wait_param("FORM_UD", U_D) == pytest.approx(U_D)
