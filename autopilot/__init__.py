@@ -2,7 +2,10 @@
 laws, and the state only a vehicle has.
 
 - :mod:`autopilot.vehicle`: modes, arming checks, the control step (sensors -> navigation ->
-  path tracker -> laws -> allocation -> actuator command);
+  path tracker -> laws -> allocation -> actuator command); its mixins
+  :mod:`autopilot.client_requests` (what MAVLink clients ask beyond arming and starting) and
+  :mod:`autopilot.telemetry_sender` (what it sends its ground stations, and when);
+- :mod:`autopilot.plausibility`: whether a sensor sample can be the vehicle's state;
 - :mod:`autopilot.navigation`: the navigation solution from the plant's sensor messages;
 - :mod:`autopilot.path`: the path tracker (active segment, formation offset);
 - :mod:`autopilot.neighbours`: the estimate of the neighbours' along-path positions;

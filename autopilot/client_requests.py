@@ -1,5 +1,5 @@
 """What MAVLink clients (QGroundControl, MAVSDK, MAVProxy, planners) ask of a vehicle beyond
-arming and starting (issue 15), as a mixin of :class:`autopilot.vehicle.Vehicle`.
+arming and starting, as a mixin of :class:`autopilot.vehicle.Vehicle`.
 
 Commands (``COMMAND_LONG`` or ``COMMAND_INT``, answered with ``COMMAND_ACK``):
 
@@ -53,8 +53,9 @@ def message_name(msg_id: int) -> str:
 class ClientRequests:
     """Vehicle mixin: the commands and messages of the table above. It uses the vehicle's
     state (``params``, ``gcs``, ``plan``, ``path``, ``tracker``, ``auto``, ``armed``,
-    ``formation``, the mission-speed fields) and its ``_start``, ``_refresh``, ``status``,
-    ``_request_message`` and ``_mission_current`` (autopilot.vehicle)."""
+    ``formation``, the mission-speed fields), its ``_start``, ``_refresh`` and ``status``
+    (autopilot.vehicle) and its ``_request_message`` and ``_mission_current``
+    (autopilot.telemetry_sender)."""
 
     def client_command(self, cmd: int, prm: tuple[float, ...]) -> Result | None:
         """The result of a command this mixin handles, None for the vehicle's own."""

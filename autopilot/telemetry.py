@@ -1,7 +1,7 @@
 """Telemetry: the messages a vehicle reports to its ground stations, and their rates.
 
 The builders below turn the vehicle's state (navigation solution, path state, law outputs,
-formation figures) into MAVLink messages; autopilot.vehicle decides when to send them.
+formation figures) into MAVLink messages; autopilot.telemetry_sender decides when to send them.
 
 Default rates (Hz of simulated time; ``MAV_CMD_SET_MESSAGE_INTERVAL`` changes them):
 

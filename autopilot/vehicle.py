@@ -1,4 +1,4 @@
-"""One vehicle's autopilot: modes, arming, the control step and its telemetry.
+"""One vehicle's autopilot: modes, arming, mission activation and the control step.
 
 This module wires the pure laws (navigation, path frame, LOS guidance, cross-track laws,
 allocation, coordination) to the MAVLink links; it holds no mathematics of its own. The
@@ -9,40 +9,42 @@ Modes (``HEARTBEAT.custom_mode``, PX4's main/sub modes under ``MAV_AUTOPILOT_PX4
 comms.flight_modes): MANUAL = idle, propeller stopped and fins centred; MISSION ("AUTO" in this
 project's texts) = following the mission. ``MAV_CMD_MISSION_START`` (or a mode request for
 MISSION) switches an armed vehicle to it; disarming stops the propeller. What else clients ask
-(identification, speed changes, the current item...) is autopilot.client_requests.
+(identification, speed changes, the current item...) is autopilot.client_requests; what the
+vehicle sends its ground stations, and their stream and message requests, is
+autopilot.telemetry_sender.
 
 Bad input: a command whose parameters are not finite or out of their domain is
-refused (``MAV_RESULT_DENIED``) without acting; a sensor sample that is not finite, outside a
-physical envelope (``SENSOR_LIMITS``) or, while running, not continuous in time is not steered on
-(the step outputs zeros) and is counted and reported; a non-finite control output is replaced by
-zeros. Arming checks every condition that can be checked (:meth:`Vehicle.arm_problem`); link
-losses (plant, GCS) are handled by :meth:`Vehicle.supervise` (see autopilot.failsafe).
+refused (``MAV_RESULT_DENIED``) without acting; a sensor sample that is not plausible
+(autopilot.plausibility: not finite, outside a physical envelope or, while running, not
+continuous in time) is not steered on (the step outputs zeros) and is counted and reported; a
+non-finite control output is replaced by zeros. Arming checks every condition that can be checked
+(:meth:`Vehicle.arm_problem`); link losses (plant, GCS) are handled by :meth:`Vehicle.supervise`
+(see autopilot.failsafe).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import time
 from dataclasses import replace
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot import telemetry as tm
 from autopilot.allocation import allocate
 from autopilot.client_requests import ClientRequests
 from autopilot.client_requests import command_param as _param
 from autopilot.current_compensation import CurrentCompensation
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT, LinkWatch
 from autopilot.formation import Formation
-from autopilot.gcs_link import GcsLink, Outgoing
+from autopilot.gcs_link import GcsLink
 from autopilot.mission_plan import MissionPlan, plan_mission, short_segment
 from autopilot.navigation import NavState, nav_from_sensors
 from autopilot.params import ParamStore, cross_track_gains
 from autopilot.path import PathState, PathTracker, path_relative
-from autopilot.telemetry import LINK_STATS, StreamScheduler
+from autopilot.plausibility import sample_problem
+from autopilot.telemetry import StreamScheduler
+from autopilot.telemetry_sender import TelemetrySender
 from autopilot.turn_tracker import TurnTracker, make_tracker, turn_problem
-from comms.flight_modes import FlightMode
 from comms.hil import ARMED_AUTO, SensorSample
 from comms.mission_item import MissionItem
 from geometry.geodesy import Origin
@@ -54,15 +56,9 @@ from laws.nominal_model import NominalModel
 M = mavlink2
 _BASE = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 STATS_LOG_PERIOD = 30.0  # simulated s between link-statistics lines in the process log
-SENSOR_LIMITS = {"pos": 1e7, "vel": 50.0, "rate": 20.0, "force": 1000.0}
-"""Physical envelope of a sensor sample (|component| at most): m (a mission's reach), m/s, rad/s,
-m/s^2 (a 3 m/s, 1 rad/s vehicle is far inside; anything outside is a sensor or link fault)."""
-_POS, _VEL, _RATE, _FORCE = (SENSOR_LIMITS[k] for k in ("pos", "vel", "rate", "force"))
-MAX_TIME_STEP = 1.0  # simulated s: a running vehicle's clock advances by one period, not more
-MAX_TIME_US = 4_000_000_000_000  # ~46 days: time_boot_ms of the telemetry is a uint32 of ms
 
 
-class Vehicle(ClientRequests):
+class Vehicle(ClientRequests, TelemetrySender):
     """State machine and control step of vehicle ``sysid``."""
 
     def __init__(self, sysid: int, params: ParamStore, model: NominalModel,
@@ -175,6 +171,8 @@ class Vehicle(ClientRequests):
         its domain refuses the whole command: NaN must never arm, disarm or crash anything.
         """
         handled = self.client_command(cmd, prm)
+        if handled is None:
+            handled = self.stream_command(cmd, prm)
         if handled is not None:
             return handled
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -186,20 +184,6 @@ class Vehicle(ClientRequests):
             if not (math.isfinite(first) and math.isfinite(last)):
                 return M.MAV_RESULT_DENIED, f"Mission start refused: items {first}, {last}"
             return self._start()
-        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msg_id = _whole(_param(prm, 0), LINK_STATS, 2**24 - 1)
-            interval = _param(prm, 1)
-            if msg_id is None or not math.isfinite(interval):
-                return M.MAV_RESULT_DENIED, (f"message interval refused: id {_param(prm, 0)}, "
-                                             f"interval {interval}")
-            if self.streams.set_interval_us(msg_id, interval):
-                return M.MAV_RESULT_ACCEPTED, None
-            return self.interval_refusal(msg_id, interval)
-        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            msg_id = _whole(_param(prm, 0), 0, 2**24 - 1)
-            if msg_id is None:
-                return M.MAV_RESULT_DENIED, f"request refused: message id {_param(prm, 0)}"
-            return self._request_message(msg_id)
         return M.MAV_RESULT_UNSUPPORTED, None
 
     def param_changed(self, name: str) -> None:
@@ -318,7 +302,7 @@ class Vehicle(ClientRequests):
 
     def on_sensors(self, s: SensorSample) -> tuple[float, float, float, int]:
         """One control step: sensors at time t -> (pitch, yaw, thrust) normalized, mode."""
-        problem = self._implausible(s)
+        problem = sample_problem(s, self.t, self.armed and self.auto)
         if problem is not None:
             self._reject_sensor(problem)
             return 0.0, 0.0, 0.0, self.mode_flags
@@ -370,31 +354,6 @@ class Vehicle(ClientRequests):
             return 0.0, 0.0, 0.0, self.mode_flags
         return pitch, yaw, thrust, self.mode_flags
 
-    def _implausible(self, s: SensorSample) -> str | None:
-        """Why a sample cannot be a vehicle's state (outside SENSOR_LIMITS, or a time step a
-        running vehicle cannot take), or None. NaN fails every comparison. Hot path: one chain
-        of float comparisons when the sample is fine."""
-        t_us = s.time_usec
-        if not 0 <= t_us <= MAX_TIME_US:
-            return f"time {t_us} us out of range"
-        if self.armed and self.auto and not 0.0 <= t_us * 1e-6 - self.t <= MAX_TIME_STEP:
-            return f"time step {t_us * 1e-6 - self.t:+.3f} s"
-        (x, y, z), (u, v, w), (p, q, r), (fx, fy, fz) = s.pos, s.vel_body, s.rates, \
-            s.specific_force
-        if (-_POS <= x <= _POS and -_POS <= y <= _POS and -_POS <= z <= _POS
-                and -_VEL <= u <= _VEL and -_VEL <= v <= _VEL and -_VEL <= w <= _VEL
-                and -_RATE <= p <= _RATE and -_RATE <= q <= _RATE and -_RATE <= r <= _RATE
-                and -_FORCE <= fx <= _FORCE and -_FORCE <= fy <= _FORCE
-                and -_FORCE <= fz <= _FORCE):
-            return None
-        for name, values, lim, unit in (("position", s.pos, _POS, "m"),
-                                        ("velocity", s.vel_body, _VEL, "m/s"),
-                                        ("rates", s.rates, _RATE, "rad/s"),
-                                        ("specific force", s.specific_force, _FORCE, "m/s^2")):
-            if not all(-lim <= c <= lim for c in values):
-                return f"{name} {values} outside +-{lim:g} {unit}"
-        return "implausible"  # unreachable: one of the four failed
-
     def _reject_sensor(self, reason: str) -> None:
         self.rejected_sensor += 1
         if _decade(self.rejected_sensor):  # 1st, 10th, 100th...: bounded reporting
@@ -436,7 +395,7 @@ class Vehicle(ClientRequests):
         self.gcs.broadcast(self.gcs.mav.mission_item_reached_encode(seq))
         self.gcs.broadcast(self._mission_current())
 
-    # ------------------------------------------------------------------ telemetry
+    # ------------------------------------------------------------------ modes
     @property
     def mode_flags(self) -> int:
         f = _BASE
@@ -450,104 +409,11 @@ class Vehicle(ClientRequests):
     def running(self) -> bool:
         return (self.mode_flags & ARMED_AUTO) == ARMED_AUTO
 
-    def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
-        assert self.gcs is not None
-        mode = FlightMode.MISSION if self.auto else FlightMode.MANUAL
-        return tm.heartbeat(self.gcs.mav, self.mode_flags, mode.custom_mode, self.armed)
-
-    def sys_status(self) -> mavlink2.MAVLink_sys_status_message:
-        assert self.gcs is not None
-        return tm.sys_status(self.gcs.mav, self.nav is not None, self.gcs.bad_packets)
-
-    def _mission_current(self) -> mavlink2.MAVLink_message:
-        assert self.gcs is not None
-        seg = self.tracker.k if self.tracker is not None and self.auto else self.start_segment
-        seq = self.plan.seq_of_waypoint(seg + 1) if self.plan is not None else seg + 1
-        return tm.mission_current(self.gcs.mav, seq, len(self.items), self.auto)
-
-    def greeting(self) -> list[mavlink2.MAVLink_message]:
-        """GcsLink: a new ground station gets GPS_GLOBAL_ORIGIN and HOME_POSITION at once."""
-        if self.gcs is None or self.origin is None:
-            return []
-        return self._origin_messages()
-
-    def _send_origin(self) -> None:
-        if self.gcs is None or self.origin is None:
-            return
-        for msg in self._origin_messages():
-            self.gcs.broadcast(msg)
-
-    def _origin_messages(self) -> list[mavlink2.MAVLink_message]:
-        assert self.gcs is not None and self.origin is not None
-        return tm.origin_messages(self.gcs.mav, self.origin)
-
-    def _request_message(self, msg_id: int) -> tuple[int, str | None]:
-        if self.gcs is None:
-            return M.MAV_RESULT_TEMPORARILY_REJECTED, None
-        if msg_id in (M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_HOME_POSITION):
-            if self.origin is None:
-                return M.MAV_RESULT_TEMPORARILY_REJECTED, "origin not known yet"
-            msgs = [m for m in self._origin_messages() if m.get_msgId() == msg_id]
-        elif msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            msgs = [self.heartbeat()]
-        elif msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
-            msgs = [self.sys_status()]
-        elif msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            msgs = [self._mission_current()]
-        else:
-            msgs = self._stream(msg_id)
-            if not msgs:
-                return M.MAV_RESULT_UNSUPPORTED, f"cannot send message {msg_id}"
-        for m in msgs:
-            self.gcs.broadcast(m)
-        return M.MAV_RESULT_ACCEPTED, None
-
     def after_command(self) -> None:
         """What a control step sends besides the actuator command, once that has left: the own
         along-path position to the neighbours, the telemetry due to the ground stations."""
         self.formation.publish()
         self.send_due_telemetry()
-
-    def send_due_telemetry(self) -> None:
-        """Send the streams due at the current simulated time, batched into few datagrams
-        (GcsLink.send_telemetry): one datagram a message woke the GCS ~10 times as often."""
-        if self.gcs is None or not self.gcs.peers:
-            return
-        msgs = [m for sid in self.streams.due(self.t) for m in self._stream(sid)]
-        if msgs:
-            self.gcs.send_telemetry(msgs, time.monotonic())
-
-    def send_position_snapshot(self) -> None:
-        """The position streams once (used at 1 Hz wall while the clock is held at 0)."""
-        if self.gcs is None or not self.gcs.peers:
-            return
-        for sid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
-            for m in self._stream(sid):
-                self.gcs.broadcast(m)
-
-    def _stream(self, sid: int) -> list[Outgoing]:
-        nav, gcs = self.nav, self.gcs
-        if nav is None or gcs is None:
-            return []
-        msgs = tm.position_stream(sid, self.t, nav, self.origin)
-        if msgs is not None:
-            return msgs
-        if sid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return [self._mission_current()]
-        ps, out = self.pstate, self.last_out
-        if ps is None or out is None:
-            return []
-        return tm.control_stream(sid, self.t, nav, ps, out, self.path, self.u_c,
-                                 self.formation.error, self.formation.link_summary,
-                                 self.ocean.telemetry())
-
-
-def _whole(x: float, lo: int, hi: int) -> int | None:
-    """x as an int if it is a whole number in [lo, hi], else None (NaN, inf, 2.5...)."""
-    if not (math.isfinite(x) and x == int(x) and lo <= x <= hi):
-        return None
-    return int(x)
 
 
 def _decade(n: int) -> bool:
