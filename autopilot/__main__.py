@@ -265,10 +265,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _lower_priority(nice: int, log: logging.Logger) -> None:
     """Let the plant go first. The SITL's processes share a machine: a woken autopilot at the
-    plant's priority preempts the plant while it sends the states, so with 30 vehicles in real
-    time the plant started cycles up to 17 ms late (p99) and 2-8 % of the answers missed their
-    period; with the autopilots at nice 5: 1.5 ms and under 1 % (make bench, realtime case).
-    In lockstep it is neutral to slightly faster (the plant is on every cycle's critical path)."""
+    plant's priority preempts the plant while it sends the states, so with many vehicles in real
+    time the plant starts cycles late and answers miss their period (measured: bench/README.md,
+    "Priorities"). In lockstep it is neutral to slightly faster (the plant is on every cycle's
+    critical path)."""
     if nice <= 0 or not hasattr(os, "nice"):
         return
     try:

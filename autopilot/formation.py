@@ -219,7 +219,7 @@ class Formation:
             ("lnk_rej", float(self.channel.rejected + sum(self.estimator.rejected_stale.values())
                               + sum(self.estimator.rejected_unknown.values()))),
             ("lnk_blk", float(self.channel.blacked_out)),
-            # Losses by cause (issue 17): the loss model's draw (the SNR's packet error with
+            # Losses by cause: the loss model's draw (the SNR's packet error with
             # the acoustic model), collisions, half-duplex, out of range.
             ("lnk_snr", float(sum(lk["lost"] for lk in links))),
             ("lnk_col", float(sum(lk["collision"] for lk in links))),

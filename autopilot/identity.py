@@ -1,4 +1,4 @@
-"""What a ground station asks a vehicle about itself on connect (issue 15): AUTOPILOT_VERSION
+"""What a ground station asks a vehicle about itself on connect: AUTOPILOT_VERSION
 and EXTENDED_SYS_STATE.
 
 ``AUTOPILOT_VERSION`` (on ``MAV_CMD_REQUEST_MESSAGE`` 148 and on the older

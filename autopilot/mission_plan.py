@@ -1,4 +1,4 @@
-"""A mission as planners write it, read as the formation flies it (issue 15).
+"""A mission as planners write it, read as the formation flies it.
 
 A mission is a list of items (autopilot.mission_store): ``MAV_CMD_NAV_WAYPOINT`` items are the
 vertices of the formation reference path; ``MAV_CMD_DO_CHANGE_SPEED`` items between them set the

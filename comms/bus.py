@@ -30,11 +30,11 @@ hosts).
 Threading: the samples wait in each neighbour subscriber's Zenoh ring channel (``maxlen``
 newest kept) until the control loop polls them with :meth:`drain`, once a step: no Python runs
 on Zenoh's receive threads for a sample. A Python callback there had to take the GIL from the
-control loop for every sample (~30 us of CPU each on the bench machine; paper mission, runs
-alternated: 46.1-47.1x with callbacks, 46.6-49.6x polled). The liveliness callbacks
-(rare) append to a deque and never call Zenoh or block, since a blocking callback stalls
-delivery. The linkage-row queryable's callback only replies with the bytes the control loop last
-stored (one reference, replaced whole), which is what a Zenoh queryable callback is for.
+control loop for every sample, which slowed the SITL (measured: bench/README.md, fourth pass).
+The liveliness callbacks (rare) append to a deque and never call Zenoh or block, since a
+blocking callback stalls delivery. The linkage-row queryable's callback only replies with the
+bytes the control loop last stored (one reference, replaced whole), which is what a Zenoh
+queryable callback is for.
 
 Pitfalls measured with zenoh 1.10.2: a Python-callback subscriber runs in a non-daemon Python
 thread, so a process that exits without closing its session hangs at exit (an atexit hook is too

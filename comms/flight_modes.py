@@ -1,4 +1,4 @@
-"""The vehicle's MAVLink identity and its flight modes, PX4's encoding (issue 15).
+"""The vehicle's MAVLink identity and its flight modes, PX4's encoding.
 
 A vehicle declares ``MAV_TYPE_SUBMARINE`` and ``MAV_AUTOPILOT_PX4`` in its HEARTBEAT, and its
 ``custom_mode`` holds PX4's main and sub mode (``main << 16 | sub << 24``, px4_custom_mode.h).

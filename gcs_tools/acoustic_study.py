@@ -1,5 +1,5 @@
 """The acoustic-channel study of the README: formation error and delivery ratio against the
-inter-vehicle range, TDMA against ALOHA, with the sweep tool (issue 17).
+inter-vehicle range, TDMA against ALOHA, with the sweep tool.
 
 ``python -m gcs_tools.acoustic_study --out DIR [--scenario scenarios/acoustic-physics.yaml]
 [--scales 1,20,40,...] [--seeds N] [--jobs J] [--duration S] [--plot docs/img/acoustic-study.png]``

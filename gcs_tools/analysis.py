@@ -37,7 +37,7 @@ CURRENT_VALUES = ("cur_n", "cur_e", "cur_d", "ilos_y", "ilos_z")
 #: NAMED_VALUE_FLOAT names of the link statistics, 1 Hz (cumulative counts but lnk_age).
 LINK_VALUES = ("lnk_sent", "lnk_rx", "lnk_lost", "lnk_late", "lnk_age", "lnk_nbrs",
                "lnk_snr", "lnk_col", "lnk_hd", "lnk_blk", "lnk_oor")
-#: summary.json's link losses by cause <- their NAMED_VALUE_FLOAT (issue 17).
+#: summary.json's link losses by cause <- their NAMED_VALUE_FLOAT.
 LINK_CAUSES = {"snr": "lnk_snr", "collision": "lnk_col", "half_duplex": "lnk_hd",
                "blackout": "lnk_blk", "out_of_range": "lnk_oor"}
 CROSS_TRACK_SETTLED = 1.0  # m: "on the line" for the settle time of each vehicle (report, plots)

@@ -1,4 +1,4 @@
-"""Which CPUs each process of a run may use (a third faster on the 2-core bench machine).
+"""Which CPUs each process of a run may use (measured: bench/README.md, third and fourth pass).
 
 Left to itself, Linux moves the plant and the autopilots between CPUs every few cycles, and
 each move starts a process on a CPU whose caches hold another process's data; on 2 vCPUs that
@@ -12,20 +12,13 @@ lockstep cycle is laid out so that both CPUs work from the moment the plant send
   plant's CPU, which is free once the plant has sent;
 - the ground station may use every CPU but the plant's (it wakes often, for little).
 
-Measured with `gcs_tools/mission.py scenarios/paper-fig3.4.yaml --ports auto`, 2 vCPUs, two
-runs each: unpinned 30.0-32.0x; this layout (plant + AP 3 | AP 1, AP 2, GCS) 37.7-37.9x; the
-plant alone on one CPU with the three autopilots on the other 25.8-29.8x.
-
 Busy-waiting follows the layout (``Placement.spin``, passed as ``autopilot --spin-us``; see
 comms/hil.py for why the processes spin). The plant polls its CPU while it waits for the answers,
 so an autopilot beside it blocks instead: two pollers on one CPU only hand it to each other at
 every poll, and the plant's datagram wakes the autopilot on that same CPU. While no other CPU
 hosts more than two autopilots, those poll up to ``SMALL_FLEET_SPIN`` = 1 ms: an autopilot that
 blocks after one long cycle (a 10 Hz broadcast or telemetry step) is woken slowly on the next.
-Paper mission, runs alternated: every autopilot 0.5 ms 44.9-46.8x; the one beside the plant 0 and
-the others 0.5 ms 45.0-47.0x, 1 ms 47.5-48.1x, 2 / 5 ms 47.2-48.2x; the two others 0 as well
-40.6-40.9x. Bigger fleets keep the default (``None``: comms.hil.AUTOPILOT_SPIN): ten vehicles ran
-at 10.7x with it, 10.2-10.4x with the small-fleet rule at 0.5 ms and 9.5-9.9x at 1 ms.
+Bigger fleets keep the default (``None``: comms.hil.AUTOPILOT_SPIN), which was faster for them.
 
 Pinning is for a machine that runs one SITL: ``gcs_tools.sweep`` turns it off for parallel
 runs (``mission.py --no-pin``), which the scheduler then spreads over the CPUs. Two runs started

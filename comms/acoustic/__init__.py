@@ -1,4 +1,4 @@
-"""The acoustic channel from physics (issue 17): link budget (:mod:`.physics`), channel access
+"""The acoustic channel from physics: link budget (:mod:`.physics`), channel access
 and the receiver's medium (half-duplex, collisions: :mod:`.mac`), and the link-budget command
 ``python -m comms.acoustic --range 50,200,1000`` (:mod:`.__main__`).
 
