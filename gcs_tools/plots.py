@@ -21,6 +21,7 @@ matplotlib.use("Agg")  # files only: no display, and no GUI toolkit needed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
+from PIL import Image  # noqa: E402  (matplotlib's own image library)
 
 from gcs_tools.analysis import (  # noqa: E402
     CROSS_TRACK_SETTLED,
@@ -33,7 +34,6 @@ from geometry.path import Path as MissionPath  # noqa: E402
 from scenario.model import Scenario  # noqa: E402
 
 DPI = 110
-PANEL = (7.0, 4.0)  # inches
 
 
 def _colour(n: int) -> str:
@@ -160,38 +160,57 @@ def formation(ax: Axes, run: RunLog, sc: Scenario) -> None:
     _finish(ax, "along-track formation error", "time t (s)", "spread of x_j - D_xj (m)")
 
 
-PANELS = (
-    ("plot_cross_track.png", cross_track),
-    ("plot_velocity.png", velocity),
-    ("plot_xy.png", trajectory),
-    ("plot_depth.png", depth),
-    ("plot_formation.png", formation),
+PANELS = (  # file, the overview's axes it shows (row, column), as read left to right
+    ("plot_cross_track.png", ((0, 0),)),
+    ("plot_velocity.png", ((0, 1),)),
+    ("plot_xy.png", ((0, 2), (1, 2))),  # the whole run and the approach enlarged
+    ("plot_depth.png", ((1, 0),)),
+    ("plot_formation.png", ((1, 1),)),
 )
+OVERVIEW = ((cross_track, velocity, trajectory), (depth, formation, approach))
+
+
+def _cells(axes: np.ndarray, width: int, height: int) -> dict[tuple[int, int], tuple]:
+    """Pixel box (x0, x1, y0, y1; image rows from the top) of each overview cell: the
+    boundaries lie halfway between neighbouring axes, so a cell holds its axes' labels."""
+    pos = [[ax.get_position() for ax in row] for row in axes]
+    rows, cols = axes.shape
+    xs = [0.0] + [(pos[0][c].x1 + pos[0][c + 1].x0) / 2 for c in range(cols - 1)] + [1.0]
+    ys = [0.94] + [(pos[r][0].y0 + pos[r + 1][0].y1) / 2 for r in range(rows - 1)] + [0.0]
+    return {(r, c): (round(xs[c] * width), round(xs[c + 1] * width),
+                     round((1 - ys[r]) * height), round((1 - ys[r + 1]) * height))
+            for r in range(rows) for c in range(cols)}
 
 
 def plot_run(run: RunLog, sc: Scenario, out_dir: Path) -> list[Path]:
-    """Write every plot into ``out_dir``; the files written (none without any position)."""
+    """Write every plot into ``out_dir``; the files written (none without any position).
+
+    The overview is drawn once, on a fixed grid, and each panel file is cut out of its
+    pixels: drawing the panels again in figures of their own, with matplotlib's constrained
+    layout, took five times as long (layout and tick work dominate, not the data), and a
+    report is written after every run."""
     out_dir = Path(out_dir)
-    written: list[Path] = []
     if not _tracks(run):
-        return written
-    for name, draw in PANELS:
-        if draw is trajectory:  # the whole run, and the approach enlarged
-            fig, axes = plt.subplots(2, 1, figsize=(PANEL[0], 2 * PANEL[1]), dpi=DPI,
-                                     layout="constrained")
-            trajectory(axes[0], run, sc)
-            approach(axes[1], run, sc)
-        else:
-            fig, ax = plt.subplots(figsize=PANEL, dpi=DPI, layout="constrained")
-            draw(ax, run, sc)
-        fig.savefig(out_dir / name)
-        plt.close(fig)
-        written.append(out_dir / name)
-    fig, axes = plt.subplots(2, 3, figsize=(18.0, 9.0), dpi=DPI, layout="constrained")
-    for ax, draw in zip(axes.flat, [d for _, d in PANELS] + [approach], strict=True):
-        draw(ax, run, sc)
+        return []
+    fig, axes = plt.subplots(2, 3, figsize=(20.0, 10.0), dpi=DPI)
+    fig.subplots_adjust(left=0.045, right=0.965, bottom=0.065, top=0.91, wspace=0.24,
+                        hspace=0.3)
+    for row, draws in enumerate(OVERVIEW):
+        for col, draw in enumerate(draws):
+            draw(axes[row, col], run, sc)
     fig.suptitle(f"{sc.name}: {len(run.tracks)} vehicle(s), u_d = {sc.speed:g} m/s")
-    fig.savefig(out_dir / "plot_overview.png")
+    fig.canvas.draw()
+    pixels = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
     plt.close(fig)
+    cells = _cells(axes, pixels.shape[1], pixels.shape[0])
+    written = []
+    for name, shown in PANELS:
+        x0 = min(cells[c][0] for c in shown)
+        x1 = max(cells[c][1] for c in shown)
+        y0 = min(cells[c][2] for c in shown)
+        y1 = max(cells[c][3] for c in shown)
+        Image.fromarray(np.ascontiguousarray(pixels[y0:y1, x0:x1])).save(out_dir / name)
+        written.append(out_dir / name)
+    Image.fromarray(np.ascontiguousarray(pixels)).save(out_dir / "plot_overview.png")
     written.append(out_dir / "plot_overview.png")
     return written

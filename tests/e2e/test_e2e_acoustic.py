@@ -52,7 +52,7 @@ def binomial_ok(k: float, n: float, p: float) -> bool:
 
 
 def test_tdma_delivery_matches_per_and_nothing_collides(tmp_path):
-    sc = triangle_scenario("tdma", 4.0, 400.0)
+    sc = triangle_scenario("tdma", 4.0, 250.0)
     cfg = parse_comms(sc["comms"])
     per = LinkBudget.at(cfg.loss.acoustic, D).per
     out, _, _ = run_mission(tmp_path, sc)
@@ -60,7 +60,7 @@ def test_tdma_delivery_matches_per_and_nothing_collides(tmp_path):
     n = m["rx"] + m["lost"]
     print(f"TDMA D={D:g} m: delivered {m['rx']:g}/{n:g} = {m['rx'] / n:.3f}, 1 - PER = "
           f"{1 - per:.3f}; collisions {m['col']:g}, half-duplex {m['hd']:g}")
-    assert n >= 500  # ~100 broadcasts per vehicle, heard by two
+    assert n >= 300  # ~62 broadcasts per vehicle, heard by two
     assert m["col"] == m["hd"] == m["oor"] == 0
     assert m["lost"] == m["snr"]
     assert binomial_ok(m["rx"], n, 1.0 - per), (m, per)

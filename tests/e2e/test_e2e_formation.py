@@ -58,7 +58,8 @@ def test_paper_formation_fig_3_4(tmp_path):
 def test_lossy_acoustic_link(tmp_path):
     """lossy-acoustic.yaml (period 1 s, latency 0.5 s, Bernoulli 30 %): formation speed over
     the last 60 s within 2 % of u_d and formation error < 0.5 m; about 30 % of packets lost."""
-    out, sc, tracks = run_mission(tmp_path, SCENARIOS / "lossy-acoustic.yaml")
+    out, sc, tracks = run_mission(tmp_path, SCENARIOS / "lossy-acoustic.yaml",
+                                  extra=["--duration", "150"])  # settled after 50 s
     end = sc.duration
     assert abs(formation_speed(tracks, end - 60, end) - sc.speed) < 0.02 * sc.speed
     ts, spread = formation_error(tracks)
@@ -68,7 +69,10 @@ def test_lossy_acoustic_link(tmp_path):
     assert 0.25 < lost_rate < 0.35
 
 
-def _scenario(name: str, n: int, links, comms: dict, duration: float = 240.0) -> dict:
+def _scenario(name: str, n: int, links, comms: dict, duration: float = 130.0) -> dict:
+    """Vehicles 12 m apart abreast (10 m steps along), 20-35 m off their lines at 0.5 m/s:
+    in the in-process loop every such run has |e| < 1 m and the along-track spread
+    < 0.5 m for good within 50 s, so ``duration`` leaves a settled last minute to check."""
     starts = [(20.0, 20.0), (-25.0, -25.0), (20.0, 20.0), (-15.0, 10.0), (10.0, -15.0)]
     return {
         "name": name,
@@ -103,7 +107,7 @@ def test_bursty_gilbert_elliott_link_five_vehicles_ring(tmp_path):
              "loss": {"model": "gilbert-elliott", "p_gb": 0.1, "p_bg": 0.3, "loss_good": 0.05,
                       "loss_bad": 0.9},
              "seed": 3}
-    out, sc, tracks = run_mission(tmp_path, _scenario("ge-ring", 5, links, comms, 300.0))
+    out, sc, tracks = run_mission(tmp_path, _scenario("ge-ring", 5, links, comms, 140.0))
     _assert_formation(sc, tracks)
     link = _link_totals(out)
     assert link["lnk_lost"] > 0.1 * (link["lnk_lost"] + link["lnk_rx"])
@@ -121,7 +125,7 @@ def test_killed_vehicle_others_keep_lines_and_speed(tmp_path):
     """Vehicle 3's autopilot is SIGKILLed mid-run: the plant drops it from the lockstep, the
     others drop it from their sums after the timeout and keep their lines and u_d."""
     sc_dict = _scenario("kill", 3, [[1, 2, 4.0], [1, 3, 4.0], [2, 3, 4.0]],
-                        {"period": 0.5, "latency": 0.1}, 260.0)
+                        {"period": 0.5, "latency": 0.1}, 180.0)
     proc, out = start_mission(tmp_path, sc_dict, extra=["--on-loss", "continue"])
     try:
         # The autopilot logs its link statistics every 30 s of simulated time: kill it

@@ -225,11 +225,13 @@ def _synthetic_tlog(path: Path, sc, tau: float = 10.0) -> dict[int, float]:
 def test_report_of_a_long_run_is_fast_and_exact(tmp_path: Path) -> None:
     sc = load_scenario(SCENARIOS / "paper-fig3.4.yaml")
     settle = _synthetic_tlog(tmp_path / "telemetry.tlog", sc)
-    # CPU time, not wall time: on a loaded machine the wall time took 19-29 s (this is a check
-    # that the report is not quadratic in the run's length, not a benchmark).
-    t0 = time.process_time()
+    # This thread's CPU time, not wall time (on a loaded machine the wall time took 19-29 s)
+    # and not the process's (numpy's BLAS threads spin while they wait for a CPU, which
+    # tripled it under load): a check that the report is not quadratic in the run's length,
+    # not a benchmark.
+    t0 = time.thread_time()
     summary = write_report(tmp_path, sc)
-    elapsed = time.process_time() - t0
+    elapsed = time.thread_time() - t0
     assert elapsed < 8.0, f"report took {elapsed:.1f} s of CPU"  # ~2.5 s here
     for j, t in settle.items():
         v = summary["vehicles"][str(j)]

@@ -13,8 +13,10 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +29,25 @@ pytestmark = pytest.mark.e2e
 PATH = [[0.0, 0.0, 40.0], [0.0, 3000.0, 40.0]]
 U_D = 2.0
 ARMED_AUTO = 128 | 4  # MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_AUTO_ENABLED
+
+
+OUTAGE = 20.0  # simulated s the survivor runs alone before the hung autopilot is killed
+
+
+def _dropped_at(plant_log: str, sysid: int) -> float | None:
+    """Simulated time at which the plant logged vehicle ``sysid`` silent, or None."""
+    found = re.search(rf"t=([0-9.]+): vehicle {sysid} silent", plant_log)
+    return float(found.group(1)) if found else None
+
+
+def _sim_time(tlog: Path, sysid: int) -> float:
+    """Simulated time of vehicle ``sysid``'s newest LOCAL_POSITION_NED in a growing tlog."""
+    last = 0.0
+    if tlog.exists():
+        for msg in tlog_messages(tlog, {"LOCAL_POSITION_NED"}):
+            if msg.get_srcSystem() == sysid:
+                last = msg.time_boot_ms / 1000.0
+    return last
 
 
 def _window(ts: np.ndarray, values: np.ndarray, t0: float, t1: float = np.inf) -> np.ndarray:
@@ -43,18 +64,23 @@ def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path)
                      {"id": 2, "offset": [0, 8, 0], "start": {"cross_track": [-2, 0], "u": 2}}],
         "comms": {"period": 0.5, "latency": 0.1},
     }
-    # Paced: the outage is wall-clock timed (SIGSTOP 3 s, then the restart), and the lone
-    # survivor would otherwise cover hundreds of simulated seconds in it at full speed.
+    # Paced, so that the lone survivor does not cover hundreds of simulated seconds while the
+    # restarted autopilot starts up (wall time). The outage itself is measured in simulated
+    # time: the hung autopilot is killed once the survivor has gone OUTAGE s past the drop, so
+    # the drift is the same on a quiet and on a loaded machine.
     proc, out = start_mission(tmp_path, sc_dict,
                               extra=["--on-loss", "restart", "--max-speed", "20"])
     try:
-        log = out / "mission.log"
+        log, plant_log = out / "mission.log", out / "plant.log"
         assert wait_for(lambda: log.exists() and "armed and started" in log.read_text(), 60.0,
                         0.2), "the mission did not start"
         time.sleep(1.0)
         pid = autopilot_pid(proc, 2, "restart")
-        os.kill(pid, signal.SIGSTOP)  # hangs: the plant drops it after DEAD_AFTER
-        time.sleep(3.0)
+        os.kill(pid, signal.SIGSTOP)  # hangs: the plant drops it after DEAD_AFTER wall s
+        dropped = wait_for(lambda: _dropped_at(plant_log.read_text(), 2), 60.0, 0.2)
+        assert dropped is not None, "the plant never dropped the hung vehicle"
+        assert wait_for(lambda: _sim_time(out / "telemetry.tlog", 1) >= dropped + OUTAGE,
+                        120.0, 0.5), "the survivor did not go on without the hung vehicle"
         os.kill(pid, signal.SIGKILL)
         out, sc, tracks = finish_mission(proc, out)
     finally:

@@ -114,7 +114,9 @@ def test_monitor_watches_a_realtime_run_without_disturbing_it(tmp_path: Path) ->
         assert gpi, j
         assert abs(gpi[-1].lat * 1e-7 - sc.origin.lat) < 0.01
         assert abs(gpi[-1].lon * 1e-7 - sc.origin.lon) < 0.01
-        assert gpi[-1].relative_alt == pytest.approx(-20_000, abs=3_000)  # mm, 20 m deep
+        # mm: the path is 20 m deep and each vehicle starts 3 m off it in depth; how far it
+        # has converged when the relay is sampled depends on the machine's speed.
+        assert gpi[-1].relative_alt == pytest.approx(-20_000, abs=3_500)
 
 
 def test_attach_mode_runs_vehicles_started_by_hand(tmp_path: Path) -> None:
