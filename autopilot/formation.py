@@ -24,6 +24,10 @@ and checks what Theorem 3.5 needs of the whole matrix (:func:`laws.linkage.check
 every vehicle of the fleet answered, the matrix is symmetric (gamma_ij = gamma_ji) and its
 graph connected. The fleet is the scenario's vehicles (``--comms``), else the vehicles that answer.
 
+The same bus carries the preflight plan handshake (:attr:`Formation.plans`,
+autopilot.fleet_plans): every vehicle's speed schedule, so that none starts a mission that
+disagrees with another's (u_d must be the same for the whole formation).
+
 Link statistics in telemetry (:meth:`Formation.link_summary`, NAMED_VALUE_FLOAT): ``lnk_sent``,
 ``lnk_rx``, ``lnk_lost``, ``lnk_late``, ``lnk_age``, ``lnk_nbrs`` (autopilot.telemetry), and
 ``lnk_rej`` (samples dropped as bad, from the future, with an implausible seq, from outside the
@@ -42,6 +46,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
+from autopilot.fleet_plans import FleetPlans
 from autopilot.neighbours import NeighbourEstimator
 from comms.bus import FormationBus
 from comms.channel import FormationChannel, NeighbourBus
@@ -91,6 +96,7 @@ class Formation:
             if bus is not None else None
         )
         self.estimator = NeighbourEstimator({}, config.timeout)
+        self.plans = FleetPlans(sysid, bus, fleet_ids if fleet_known else None)
         self.gamma: dict[int, float] = {}
         self.u_d = 0.0
         self.a = 1.0

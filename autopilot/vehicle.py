@@ -41,6 +41,7 @@ from autopilot.mission_plan import MissionPlan, plan_mission, short_segment
 from autopilot.navigation import NavState, nav_from_sensors
 from autopilot.params import ParamStore, cross_track_gains
 from autopilot.path import PathState, PathTracker, path_relative
+from autopilot.plan_check import speed_schedule
 from autopilot.plausibility import sample_problem
 from autopilot.telemetry import StreamScheduler
 from autopilot.telemetry_sender import TelemetrySender
@@ -113,6 +114,12 @@ class Vehicle(ClientRequests, TelemetrySender):
         u_d = self.mission_speed if self.mission_speed is not None else p["FORM_UD"]
         self.formation.configure(p.gamma_row(), u_d, p["FORM_A"])
         self._derived_version = p.version
+        self._share_plan()
+
+    def _share_plan(self) -> None:
+        """The preflight handshake (autopilot.fleet_plans): this mission's speed schedule."""
+        own = speed_schedule(self.plan, self.params["FORM_UD"]) if self.plan else None
+        self.formation.plans.share(own)
 
     @property
     def offset(self) -> tuple[float, float, float]:
@@ -157,6 +164,9 @@ class Vehicle(ClientRequests, TelemetrySender):
         turns = turn_problem(self.path, p["LOS_TURN_R"]) if p["LOS_TURN_R"] > 0.0 else None
         if turns is not None:
             return turns, False
+        plans = self.formation.plans.check()
+        if plans is not None:
+            return plans, False
         linkage = self.formation.linkage_problem()
         if linkage is not None:
             return linkage
@@ -208,6 +218,9 @@ class Vehicle(ClientRequests, TelemetrySender):
             return M.MAV_RESULT_DENIED, "Mission start refused: not armed"
         if self.path is None:
             return M.MAV_RESULT_DENIED, "Mission start refused: no mission"
+        plans = self.formation.plans.check()
+        if plans is not None:
+            return M.MAV_RESULT_DENIED, f"Mission start refused: {plans}"
         self.auto = True
         self._new_tracker()
         self.ocean.start()
@@ -280,10 +293,12 @@ class Vehicle(ClientRequests, TelemetrySender):
     def _rebuild_path(self) -> None:
         if not self.items:
             self.path = self.plan = None
+            self._share_plan()
             return
         origin = self.origin or Origin(0.0, 0.0)
         self.plan = plan_mission(self.items)
         self.path = Path([i.to_ned(origin) for i in self.plan.waypoints])
+        self._share_plan()
 
     # ------------------------------------------------------------------ plant side
     def on_origin(self, lat: float, lon: float, alt: float) -> None:
@@ -375,6 +390,10 @@ class Vehicle(ClientRequests, TelemetrySender):
             self.nav = None  # stale: arming needs fresh navigation data
             self.status(f"Plant lost: no sensor data {wall - (pw.last_wall or wall):.1f} s wall"
                         + (": disarmed" if was_armed else ""), M.MAV_SEVERITY_CRITICAL)
+        plans = self.formation.plans.news()
+        if plans is not None and self.running and self.t == 0.0:  # armed, the clock held
+            self.armed = self.auto = False
+            self.status(f"Disarmed before the start: {plans}", M.MAV_SEVERITY_CRITICAL)
         gw = self.gcs_watch
         contact = self.gcs.last_contact if self.gcs is not None else None
         if contact is not None and contact != gw.last_wall:

@@ -14,6 +14,17 @@ can check that the whole matrix is symmetric and its graph connected (Theorem 3.
 rather than a publication: the answer is always the current row, also for a vehicle that starts
 late or restarts, without a cache that could be stale.
 
+Preflight plans (issue 15): each vehicle with a mission shares its speed schedule
+(comms.payload.encode_plan; what it means and how it is compared: autopilot.plan_check) on
+``formation/<fleet>/<sysid>/plan`` twice over: a queryable answering the current one, which an
+arming vehicle asks of the whole fleet (``formation/<fleet>/*/plan``, as the linkage rows), and a
+put whenever it changes (a delete when the mission is cleared), which every vehicle's
+subscriber to ``formation/<fleet>/*/plan`` keeps until the control loop drains it: so a vehicle
+that armed first hears of a later, disagreeing upload while the clock is still held. This is a
+handshake, not the coordination sample: reliable, congestion control BLOCK, and it never goes
+through the simulated acoustic channel (comms.channel), which carries the one number per step of
+(3.51) only.
+
 Trust: Zenoh here has no authentication (loopback by default); a sample is attributed to the
 sysid in its key. The receivers drop what is implausible (comms.channel, autopilot.neighbours);
 authenticating peers needs Zenoh's TLS/mTLS transport and access control, a deployment matter.
@@ -55,7 +66,7 @@ from types import TracebackType
 
 import zenoh
 
-from comms.payload import decode_gamma_row, encode_gamma_row
+from comms.payload import decode_gamma_row, decode_plan, encode_gamma_row, encode_plan
 
 _FLEET_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
@@ -81,6 +92,15 @@ def alive_key(fleet: str, sysid: int) -> str:
 
 def gamma_key(fleet: str, sysid: int | str) -> str:
     return f"formation/{fleet}/{sysid}/gamma"
+
+
+def plan_key(fleet: str, sysid: int | str) -> str:
+    return f"formation/{fleet}/{sysid}/plan"
+
+
+def _sender(key_expr: object) -> int:
+    """The sysid chunk of ``formation/<fleet>/<sysid>/...``; ValueError if it is not one."""
+    return int(str(key_expr).split("/")[2])
 
 
 def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
@@ -129,6 +149,10 @@ class FormationBus:
         self._subs: dict[int, tuple[zenoh.Subscriber, object]] = {}  # neighbour -> samples, tokens
         self._gamma_payload = encode_gamma_row({})  # replaced whole, read by the Zenoh thread
         self.bad_rows = 0  # linkage-row replies that did not decode
+        self._plan_payload: bytes | None = None  # this vehicle's plan (None: no mission)
+        self._plan_publisher: zenoh.Publisher | None = None
+        self._plan_sub: zenoh.Subscriber | None = None
+        self.bad_plans = 0  # plan samples and replies that did not decode
 
     # -- lifecycle -------------------------------------------------------------------------
     def open(self) -> FormationBus:
@@ -142,6 +166,13 @@ class FormationBus:
                 session.liveliness().declare_token(alive_key(self.fleet, self.sysid)))
             self._keep.append(session.declare_queryable(gamma_key(self.fleet, self.sysid),
                                                         self._on_gamma_query))
+            self._plan_publisher = session.declare_publisher(
+                plan_key(self.fleet, self.sysid), reliability=zenoh.Reliability.RELIABLE,
+                congestion_control=zenoh.CongestionControl.BLOCK)
+            self._keep.append(session.declare_queryable(plan_key(self.fleet, self.sysid),
+                                                        self._on_plan_query))
+            self._plan_sub = session.declare_subscriber(
+                plan_key(self.fleet, "*"), zenoh.handlers.RingChannel(self._maxlen))
             for i in self.neighbours:
                 self._subscribe(i)
         except BaseException:
@@ -177,7 +208,7 @@ class FormationBus:
     def close(self) -> None:
         """Close the session (idempotent); its subscribers and token go with it."""
         session, self._session = self._session, None
-        self._publisher = None
+        self._publisher = self._plan_publisher = self._plan_sub = None
         self._keep.clear()
         self._subs.clear()
         if session is not None:
@@ -215,6 +246,15 @@ class FormationBus:
         except zenoh.ZError:
             pass  # the querier went away
 
+    def _on_plan_query(self, query: zenoh.Query) -> None:
+        payload = self._plan_payload
+        if payload is None:
+            return  # no mission: nothing to compare
+        try:
+            query.reply(plan_key(self.fleet, self.sysid), payload)
+        except zenoh.ZError:
+            pass
+
     # -- control-loop side -----------------------------------------------------------------
     def publish_gamma(self, row: dict[int, float]) -> None:
         """Answer linkage-row queries with ``row`` ({neighbour: gamma_ji}) from now on."""
@@ -226,19 +266,58 @@ class FormationBus:
         Blocks until every matching queryable answered (a few ms on loopback) or ``timeout``
         wall seconds: called when arming, not per control step.
         """
+        rows, bad = self._query_all(gamma_key(self.fleet, "*"), decode_gamma_row, timeout)
+        self.bad_rows += bad
+        return rows
+
+    def publish_plan(self, speeds: tuple[float, ...] | None) -> None:
+        """Share this vehicle's plan (comms.payload.encode_plan; None: it has no mission): the
+        queryable answers it from now on, and the subscribers get it at once."""
+        if self._plan_publisher is None:
+            raise RuntimeError("FormationBus is not open")
+        self._plan_payload = None if speeds is None else encode_plan(speeds)
+        if self._plan_payload is None:
+            self._plan_publisher.delete()
+        else:
+            self._plan_publisher.put(self._plan_payload)
+
+    def query_plans(self, timeout: float) -> dict[int, tuple[float, ...]]:
+        """Every reachable vehicle's current plan (this one's too), by sysid; blocks as
+        :meth:`query_gamma_rows` does (called when arming and starting)."""
+        plans, bad = self._query_all(plan_key(self.fleet, "*"), decode_plan, timeout)
+        self.bad_plans += bad
+        return plans
+
+    def drain_plans(self) -> list[tuple[int, tuple[float, ...] | None]]:
+        """Every (sender, plan) put since the last call, None for a cleared one (this
+        vehicle's own included), in arrival order; undecodable ones are counted and dropped."""
+        out: list[tuple[int, tuple[float, ...] | None]] = []
+        if self._plan_sub is None:
+            return out
+        while (sample := self._plan_sub.try_recv()) is not None:
+            try:
+                sender = _sender(sample.key_expr)
+                out.append((sender, None if sample.kind == zenoh.SampleKind.DELETE
+                            else decode_plan(sample.payload.to_bytes())))
+            except (ValueError, IndexError):
+                self.bad_plans += 1
+        return out
+
+    def _query_all(self, selector: str, decode, timeout: float) -> tuple[dict, int]:
+        """({sender: decoded reply} of every queryable matching ``selector``, bad replies)."""
         if self._session is None:
             raise RuntimeError("FormationBus is not open")
-        rows: dict[int, dict[int, float]] = {}
-        for reply in self._session.get(gamma_key(self.fleet, "*"), timeout=timeout):
+        out: dict = {}
+        bad = 0
+        for reply in self._session.get(selector, timeout=timeout):
             sample = reply.ok
             if sample is None:
                 continue
             try:
-                sender = int(str(sample.key_expr).split("/")[2])
-                rows[sender] = decode_gamma_row(sample.payload.to_bytes())
+                out[_sender(sample.key_expr)] = decode(sample.payload.to_bytes())
             except (ValueError, IndexError):
-                self.bad_rows += 1
-        return rows
+                bad += 1
+        return out, bad
 
     def publish(self, payload: bytes) -> None:
         if self._publisher is None:

@@ -79,12 +79,16 @@ class Bus(Protocol):
 
 class NeighbourBus(Bus, Protocol):
     """A :class:`Bus` as autopilot.formation.Formation uses it: it also subscribes to the
-    neighbours the linkage names, and shares each vehicle's linkage row (its FORM_G_<i>) so an
-    arming vehicle can check the whole matrix (Theorem 3.5)."""
+    neighbours the linkage names, shares each vehicle's linkage row (its FORM_G_<i>) so an
+    arming vehicle can check the whole matrix (Theorem 3.5), and each vehicle's preflight plan
+    (comms.bus, autopilot.plan_check), outside the simulated channel."""
 
     def set_neighbours(self, neighbours: Iterable[int]) -> None: ...
     def publish_gamma(self, row: dict[int, float]) -> None: ...
     def query_gamma_rows(self, timeout: float) -> dict[int, dict[int, float]]: ...
+    def publish_plan(self, speeds: tuple[float, ...] | None) -> None: ...
+    def query_plans(self, timeout: float) -> dict[int, tuple[float, ...]]: ...
+    def drain_plans(self) -> list[tuple[int, tuple[float, ...] | None]]: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -324,6 +328,7 @@ class MemoryNetwork:
     def __init__(self) -> None:
         self._buses: list[MemoryBus] = []
         self.gamma_rows: dict[int, dict[int, float]] = {}  # published linkage rows, by sysid
+        self.plans: dict[int, tuple[float, ...]] = {}  # published preflight plans, by sysid
 
     def bus(self, sysid: int, neighbours: Iterable[int]) -> MemoryBus:
         bus = MemoryBus(self, sysid, neighbours)
@@ -346,6 +351,7 @@ class MemoryBus:
         self.neighbours = frozenset(neighbours) - {sysid}
         self.inbox: list[tuple[int, bytes, float]] = []
         self.published = 0
+        self.plan_inbox: list[tuple[int, tuple[float, ...] | None]] = []
 
     def publish(self, payload: bytes) -> None:
         self.published += 1
@@ -367,3 +373,18 @@ class MemoryBus:
     def query_gamma_rows(self, timeout: float) -> dict[int, dict[int, float]]:
         """Every published linkage row (at once: ``timeout`` is not needed in one process)."""
         return {i: dict(row) for i, row in self._network.gamma_rows.items()}
+
+    def publish_plan(self, speeds: tuple[float, ...] | None) -> None:
+        if speeds is None:
+            self._network.plans.pop(self.sysid, None)
+        else:
+            self._network.plans[self.sysid] = tuple(speeds)
+        for bus in self._network._buses:
+            bus.plan_inbox.append((self.sysid, speeds))
+
+    def query_plans(self, timeout: float) -> dict[int, tuple[float, ...]]:
+        return dict(self._network.plans)
+
+    def drain_plans(self) -> list[tuple[int, tuple[float, ...] | None]]:
+        out, self.plan_inbox = self.plan_inbox, []
+        return out

@@ -1,6 +1,7 @@
-"""Wire formats on Zenoh: the formation sample published under ``formation/<fleet>/<sysid>/along``
-and the linkage row a vehicle answers on ``formation/<fleet>/<sysid>/gamma``
-(:func:`encode_gamma_row`).
+"""Wire formats on Zenoh: the formation sample published under ``formation/<fleet>/<sysid>/along``,
+the linkage row a vehicle answers on ``formation/<fleet>/<sysid>/gamma``
+(:func:`encode_gamma_row`) and the preflight plan on ``formation/<fleet>/<sysid>/plan``
+(:func:`encode_plan`).
 
 24 bytes, little-endian, ``struct`` format ``"<IIf3f"``:
 
@@ -108,3 +109,37 @@ def decode_gamma_row(data: bytes) -> dict[int, float]:
             raise ValueError(f"bad linkage entry ({i}, {w})")
         row[i] = w
     return row
+
+
+# ---- the preflight plan: formation/<fleet>/<sysid>/plan ----------------------------------------
+
+_PLAN_HEAD = struct.Struct("<H")
+_PLAN_SPEED = struct.Struct("<d")
+MAX_PLAN_SEGMENTS = 65535
+
+
+def encode_plan(speeds: tuple[float, ...]) -> bytes:
+    """A mission's speed schedule, the u_d (m/s) in force on each segment of the reference path
+    (autopilot.plan_check): uint16 number of segments n >= 1, then n x float64 u_d, little-endian
+    (float64: the schedules are compared, and float32 values pass through it exactly)."""
+    if not 1 <= len(speeds) <= MAX_PLAN_SEGMENTS:
+        raise ValueError(f"a plan holds 1..{MAX_PLAN_SEGMENTS} segments, got {len(speeds)}")
+    for k, u in enumerate(speeds):
+        if not (math.isfinite(u) and u > 0.0):
+            raise ValueError(f"plan segment {k}: u_d {u!r} must be finite and > 0")
+    return _PLAN_HEAD.pack(len(speeds)) + b"".join(_PLAN_SPEED.pack(u) for u in speeds)
+
+
+def decode_plan(data: bytes) -> tuple[float, ...]:
+    """Inverse of :func:`encode_plan`; ValueError for a wrong length, no segment or a u_d that
+    is not finite and > 0."""
+    if len(data) < _PLAN_HEAD.size:
+        raise ValueError("empty plan")
+    (n,) = _PLAN_HEAD.unpack_from(data)
+    if n == 0 or len(data) != _PLAN_HEAD.size + n * _PLAN_SPEED.size:
+        raise ValueError(f"plan of {n} segments must be {2 + 8 * n} bytes (n >= 1), "
+                         f"got {len(data)}")
+    speeds = struct.unpack_from(f"<{n}d", data, _PLAN_HEAD.size)
+    if not all(math.isfinite(u) and u > 0.0 for u in speeds):
+        raise ValueError("plan holds a u_d that is not finite and > 0")
+    return speeds

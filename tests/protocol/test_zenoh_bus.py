@@ -14,7 +14,7 @@ import pytest
 import zenoh
 
 from comms.bus import FormationBus, session_config
-from comms.payload import decode, encode
+from comms.payload import decode, encode, encode_plan
 
 ORIGIN = (0.0, 0.0, 0.0)
 
@@ -134,6 +134,47 @@ def test_fleet_names_isolate_two_groups():
             bus.close()
     with pytest.raises(ValueError, match="fleet name"):
         FormationBus("a/b", 1, [2])
+
+
+def test_preflight_plans_are_queried_pushed_cleared_and_garbage_is_counted():
+    """The plan handshake (issue 15) outside the simulated channel: a vehicle's plan is the
+    answer of its queryable and a put to every vehicle of the fleet (graph neighbours or not),
+    a cleared mission a delete; undecodable puts and foreign keys are counted, never raised."""
+    port, port2 = free_port(), free_port()
+    one = FormationBus("plans", 1, [], listen=[endpoint(port)])
+    two = FormationBus("plans", 2, [], listen=[endpoint(port2)],
+                       connect=[endpoint(port)])  # no linkage between them
+    intruder = None
+    try:
+        one.open()
+        two.open()
+        intruder = zenoh.open(session_config(connect=[endpoint(port2)]))
+        assert one.query_plans(2.0) == {}  # no mission anywhere: no answer
+        assert wait_until(lambda: two.query_plans(0.5) == {}, 5.0)
+        one.publish_plan((2.0, 1.5))
+        assert wait_until(lambda: two.query_plans(0.5) == {1: (2.0, 1.5)}, 5.0)
+        got: list = []
+        assert wait_until(lambda: got.extend(two.drain_plans()) or (1, (2.0, 1.5)) in got, 5.0)
+        assert (1, (2.0, 1.5)) in one.drain_plans()  # its own put too (FleetPlans skips it)
+        one.publish_plan(None)
+        got.clear()
+        assert wait_until(lambda: got.extend(two.drain_plans()) or (1, None) in got, 5.0)
+        assert two.query_plans(0.5) == {}
+        junk: list = []
+
+        def forged() -> bool:  # put until the intruder's session is routed to vehicle 2
+            intruder.put("formation/plans/7/plan", b"\x01")  # too short
+            intruder.put("formation/plans/x/plan", encode_plan((1.0,)))  # not a sysid
+            time.sleep(0.05)
+            junk.extend(two.drain_plans())
+            return two.bad_plans >= 2
+
+        assert wait_until(forged, 5.0) and junk == []
+    finally:
+        if intruder is not None:
+            intruder.close()
+        two.close()
+        one.close()
 
 
 def test_client_mode_through_a_router():
