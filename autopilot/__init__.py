@@ -10,6 +10,8 @@ laws, and the state only a vehicle has.
 - :mod:`autopilot.path`: the path tracker (active segment, formation offset);
 - :mod:`autopilot.neighbours`: the estimate of the neighbours' along-path positions;
 - :mod:`autopilot.formation`: the formation link (Zenoh bus, simulated channel, linkage check);
+- :mod:`autopilot.plan_check` (pure), :mod:`autopilot.fleet_plans`: the preflight plan
+  handshake, every vehicle flying the same speed schedule;
 - :mod:`autopilot.allocation`: control accelerations -> normalized actuator commands;
 - :mod:`autopilot.params`, :mod:`autopilot.mission_store`, :mod:`autopilot.gcs_link`,
   :mod:`autopilot.telemetry`: the MAVLink parameter and mission protocols, the ground-station

@@ -18,8 +18,8 @@ I/O) and maps between item sequence numbers and path segments.
   every vehicle of a formation that flies together switches at the same reference position, so
   the switch is simultaneous to within the formation error, whatever the vehicles' offsets.
   Each vehicle checks the speed against its envelope (3.50) on upload and on arming. That every
-  vehicle has the *same* mission is the ground station's part (the contract sends one mission to
-  all, as gcs_tools/mission.py does); a vehicle cannot see its neighbours' missions.
+  vehicle has the *same* speeds is checked by the vehicles among themselves before the start
+  (autopilot.plan_check, autopilot.fleet_plans: the preflight plan handshake over Zenoh).
 - **Segments shorter than** :data:`MIN_MISSION_SEGMENT` are refused: the usual cause is a
   LOCAL_NED mission sent in metres inside MISSION_ITEM_INT, whose x/y are metres x 1e4.
 - **Current item** (``MISSION_SET_CURRENT``, ``MAV_CMD_DO_SET_MISSION_CURRENT``): item ``seq`` is
