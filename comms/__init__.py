@@ -6,8 +6,8 @@
   the autopilot's mission store, the GCS client and the waypoint files;
 - :mod:`comms.bus` (Zenoh), :mod:`comms.channel` (TDMA broadcast, simulated reception, the
   in-memory bus), :mod:`comms.link_model` (loss, delay, range), :mod:`comms.payload` (the one
-  number a vehicle broadcasts, the linkage row and the preflight plan), :mod:`comms.config` (the scenario's ``comms`` section,
-  ``ConfigError``).
+  number a vehicle broadcasts, the linkage row and the preflight plan), :mod:`comms.config`
+  (the scenario's ``comms`` section, ``ConfigError``).
 
 May import: :mod:`geometry` (the ground floor), pymavlink, zenoh, numpy; nothing of scenario,
 plant_sim, autopilot, gcs_tools or bench.
