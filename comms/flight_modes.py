@@ -18,7 +18,8 @@ ArduPilot's identity it has no mode table for a submarine at all. pymavlink
 (``mode_string_v10``, ``set_mode('MISSION')``), QGroundControl's PX4 plugin and MAVSDK all name
 and set PX4's modes. MAVProxy names them (``MISSION``, ``MANUAL``) but its ``mode`` command cannot
 set a PX4 vehicle's mode (MAVProxy 1.8.75 passes pymavlink's tuple to ``set_mode``, which fails,
-and has no ``AUTO`` for PX4): from MAVProxy, ``mode 4`` (the standard base mode below) or
+and has no ``AUTO`` for PX4): from MAVProxy, ``mode AUTO`` with the project's MAVProxy module
+(gcs_tools.mavproxy_auv, :data:`MODE_NAMES`), else ``mode 4`` (the standard base mode below) or
 ``long MISSION_START``.
 
 Requests understood (:func:`requested_mode`), from ``MAV_CMD_DO_SET_MODE`` (param1 base mode,
@@ -64,6 +65,17 @@ class FlightMode(enum.Enum):
 
 
 MODE_HELP = "MISSION (PX4 main 4 / sub 4) or MANUAL (main 1)"
+MODE_NAMES = {"AUTO": FlightMode.MISSION, "MISSION": FlightMode.MISSION,
+              "MANUAL": FlightMode.MANUAL}
+"""What a ground station's user may type for the modes (AUTO: ArduPilot's and MAVProxy's word for
+flying the mission; gcs_tools.mavproxy_auv)."""
+
+
+def set_mode_params(mode: FlightMode) -> tuple[int, int, int]:
+    """``MAV_CMD_DO_SET_MODE`` param1-3 that request ``mode``: base mode with
+    ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``, PX4 main mode, sub mode (as PX4's GCSs send them)."""
+    main, sub = mode.value
+    return M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub
 
 
 @dataclass(frozen=True)

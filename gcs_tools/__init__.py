@@ -20,6 +20,8 @@
   ``python -m gcs_tools.sweep`` (parameter sweeps and Monte-Carlo seeds, here or on a Dask
   cluster: :mod:`~gcs_tools.sweep_cluster` where the runs go, :mod:`~gcs_tools.sweep_task`
   one run on a worker, :mod:`~gcs_tools.sweep_stats` the statistics and the report).
+- For MAVProxy: :mod:`~gcs_tools.mavproxy_auv` (``module load gcs_tools.mavproxy_auv``:
+  ``mode AUTO``), imported by MAVProxy only.
 
 May import: :mod:`geometry`, :mod:`laws`, :mod:`comms` and :mod:`scenario`. Never the
 autopilot's or the plant's modules: the ground station knows the vehicles only through

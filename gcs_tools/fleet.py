@@ -126,9 +126,11 @@ what a ground station does with the vehicles (README, "Your own ground station")
   1. send a HEARTBEAT (MAV_TYPE_GCS) to each vehicle's GCS port: a vehicle answers whoever
      sends to it, and streams its telemetry to every station that sends heartbeats;
   2. upload the mission (the same to every vehicle: the formation's reference path;
-     MISSION_ITEM_INT LOCAL_NED x/y are metres x 1e4);
+     MISSION_ITEM_INT LOCAL_NED x/y are metres x 1e4; vehicles whose missions' speeds
+     disagree refuse to arm and start, naming the other vehicle);
   3. arm (MAV_CMD_COMPONENT_ARM_DISARM), then start: MAV_CMD_MISSION_START or the MISSION
-     mode (PX4 main mode 4, sub mode 4: MAVSDK start_mission(), pymavlink set_mode('MISSION'));
+     mode (PX4 main mode 4, sub mode 4: MAVSDK start_mission(), pymavlink set_mode('MISSION'),
+     MAVProxy `mode AUTO` with --load-module gcs_tools.mavproxy_auv, or its own `mode 4`);
   4. the simulated clock starts once every vehicle is armed and in MISSION mode, and the plant
      exits at the duration; this command then stops everything and exits 0.
 Identity: MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_PX4 (PX4's mode numbers), MAVLink 2.
@@ -185,7 +187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with sigterm_raises(), fleet:
         for j, (host, port) in fleet.gcs.items():
             print(f"vehicle {j}: GCS udp {host}:{port} (e.g. mavproxy.py --master "
-                  f"udpout:{host}:{port})")
+                  f"udpout:{host}:{port} --load-module gcs_tools.mavproxy_auv)")
         print(f"logs in {out}; run it with:\n  {' '.join(fleet.attach_command())}", flush=True)
         try:
             while fleet.plant is not None and fleet.plant.poll() is None:

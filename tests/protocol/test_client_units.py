@@ -13,7 +13,15 @@ from pymavlink.dialects.v20 import common as M
 from autopilot import identity
 from autopilot.mission_plan import plan_mission, short_segment, speed_at
 from autopilot.mission_store import MissionItem
-from comms.flight_modes import AUTOPILOT, FlightMode, ModeRefusal, mode_name, requested_mode
+from comms.flight_modes import (
+    AUTOPILOT,
+    MODE_NAMES,
+    FlightMode,
+    ModeRefusal,
+    mode_name,
+    requested_mode,
+    set_mode_params,
+)
 
 
 def _heartbeat(mode: FlightMode) -> M.MAVLink_heartbeat_message:
@@ -33,6 +41,15 @@ def test_pymavlink_set_mode_px4_request_is_understood(name):
     (base, main, sub): the same triple MAVSDK and QGroundControl send."""
     base, main, sub = mavutil.px4_map[name]
     assert requested_mode(base, main, sub) is FlightMode[name]
+
+
+def test_the_mode_names_a_user_types_request_their_modes():
+    """What gcs_tools.mavproxy_auv sends for ``mode AUTO`` / ``MISSION`` / ``MANUAL``."""
+    assert set(MODE_NAMES) == {"AUTO", "MISSION", "MANUAL"}
+    for name, mode in MODE_NAMES.items():
+        assert requested_mode(*set_mode_params(mode)) is mode, name
+    assert MODE_NAMES["AUTO"] is FlightMode.MISSION
+    assert set_mode_params(FlightMode.MISSION) == (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4)
 
 
 def test_standard_base_modes_and_refusals():

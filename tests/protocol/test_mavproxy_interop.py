@@ -1,7 +1,9 @@
 """MAVProxy against a running autopilot (issue 4): it connects, lists and sets parameters
 (a refused value keeps the old one), loads a QGC WPL 110 waypoint file, reads it back
-(``wp save``), arms and starts the mission; the vehicle then follows the file's line at
-the FORM_UD MAVProxy set. Every figure comes from MAVProxy's own tlog, read with pymavlink.
+(``wp save``), arms and starts the mission with ``mode AUTO`` (issue 15: the project's MAVProxy
+module gcs_tools.mavproxy_auv; without it MAVProxy has no AUTO for a PX4 vehicle) and
+``mode 4`` still works; the vehicle then follows the file's line at the FORM_UD MAVProxy set.
+Every figure comes from MAVProxy's own tlog, read with pymavlink.
 
 MAVProxy is an optional test dependency: ``.venv/bin/pip install --no-deps mavproxy==1.8.75``
 (not in pyproject: MAVProxy's ``mavproxy.py`` imports pyserial, which this project does not
@@ -46,6 +48,7 @@ ORIGIN = Origin(63.44, 10.40)
 # The file's line: north-east at 30 m, not the scenario's own path (north at 20 m).
 LINE = [(0.0, 0.0, 30.0), (1000.0, 1000.0, 30.0)]
 U_D = 1.7  # within (U_min + a, U_max - a) = (1.5, 2.0): (3.50)
+MODULE = "gcs_tools.mavproxy_auv"  # MAVProxy's `module load NAME` imports NAME itself
 
 
 class Mavproxy:
@@ -61,7 +64,8 @@ class Mavproxy:
         script = Path(sys.executable).parent / "mavproxy.py"
         self.proc = subprocess.Popen(
             [sys.executable, str(script), f"--master=udpout:127.0.0.1:{port}",
-             f"--state-basedir={cwd}", "--default-modules=param,wp,cmdlong,arm,mode"],
+             f"--state-basedir={cwd}", "--default-modules=param,wp,cmdlong,arm,mode",
+             f"--load-module={MODULE}"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, cwd=cwd, env=env)
         self.lines: queue.Queue[str] = queue.Queue()
@@ -135,6 +139,7 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
     with Fleet(scenario, tmp_path / "fleet", ports="auto") as fleet:
         mp = Mavproxy(fleet.gcs[1][1], tmp_path)
         try:
+            mp.expect(rf"Loaded module {MODULE}")  # --load-module: before MAVProxy's own mode
             mp.expect(r"Detected vehicle 1:1")
             count = int(mp.expect(r"Received (\d+) parameters").group(1))
             assert count == len(PARAM_DEFS)  # the whole parameter table
@@ -155,15 +160,32 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
             assert [(i.frame, i.command) for i in back] == [(i.frame, i.command) for i in sent]
             assert np.allclose(to_ned(back, ORIGIN), LINE, atol=0.02)  # 1e-7 deg: about 1 cm
 
+            mp.send("mode AUTO")  # the module took `mode` over from MAVProxy's, loaded later
+            mp.expect(r"DO_SET_MODE: DENIED")  # the vehicle's answer: not armed
+            if not any("Mission start refused: not armed" in line for line in mp.seen):
+                mp.expect(r"Mission start refused: not armed")  # the text came after the ack
+            # Without the module MAVProxy has no AUTO for a PX4 vehicle (pymavlink's px4_map).
+            mp.send("module unload auv")
+            mp.expect(r"Unloaded module auv")
+            mp.send("mode AUTO")
+            mp.expect(r"Unknown mode AUTO")
+            mp.send("mode MISSION")
+            mp.expect(r"ERROR in command \['MISSION'\]")
+            mp.send(f"module load {MODULE}")
+            mp.expect(rf"Loaded module {MODULE}")
+            mp.send("manual")  # typed alone, as `mode MANUAL`; disarmed: what it is already
+            mp.expect(r"DO_SET_MODE: ACCEPTED")
             mp.send("arm throttle")
             mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
-            # MAVProxy has no AUTO for a PX4 vehicle; its `mode 4` is the standard base mode
-            # MAV_MODE_FLAG_AUTO_ENABLED, which the vehicle takes as MISSION; MAVProxy names it.
-            mp.send("mode 4")
+            mp.send("mode AUTO")  # the module's PX4 MISSION (main 4, sub 4): the start
             mp.expect(r"DO_SET_MODE: ACCEPTED")
             mp.expect(r"MISSION>")
-            mp.send("long MISSION_START 0 0")
-            mp.expect(r"MISSION_START: ACCEPTED")
+            # MAVProxy's own `mode 4` (the standard base mode MAV_MODE_FLAG_AUTO_ENABLED, which
+            # the vehicle takes as MISSION) still reaches it through the module
+            mp.send("mode 4")
+            mp.expect(r"DO_SET_MODE: ACCEPTED")
+            mp.send("mode MISSION")  # by PX4's name too (MAVProxy's own fails inside pymavlink)
+            mp.expect(r"DO_SET_MODE: ACCEPTED")
             assert fleet.plant is not None
             fleet.plant.popen.wait(timeout=120)  # lockstep: the plant exits at the duration
             fleet.check()
