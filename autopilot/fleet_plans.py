@@ -1,4 +1,4 @@
-"""One vehicle's side of the preflight plan handshake (issue 15), the I/O shell around the pure
+"""One vehicle's side of the preflight plan handshake, the I/O shell around the pure
 check of autopilot.plan_check: share this vehicle's speed schedule on the formation bus, keep
 the other vehicles' latest ones, and say when they disagree.
 

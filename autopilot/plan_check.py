@@ -1,4 +1,4 @@
-"""The preflight plan check, pure (issue 15): every vehicle of a formation flies the same speed
+"""The preflight plan check, pure: every vehicle of a formation flies the same speed
 schedule, or none starts.
 
 The coordination law (3.51) steers each vehicle's along-path position towards its neighbours'

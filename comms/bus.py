@@ -14,7 +14,7 @@ can check that the whole matrix is symmetric and its graph connected (Theorem 3.
 rather than a publication: the answer is always the current row, also for a vehicle that starts
 late or restarts, without a cache that could be stale.
 
-Preflight plans (issue 15): each vehicle with a mission shares its speed schedule
+Preflight plans: each vehicle with a mission shares its speed schedule
 (comms.payload.encode_plan; what it means and how it is compared: autopilot.plan_check) on
 ``formation/<fleet>/<sysid>/plan`` twice over: a queryable answering the current one, which an
 arming vehicle asks of the whole fleet (``formation/<fleet>/*/plan``, as the linkage rows), and a

@@ -1,5 +1,5 @@
 """A MAVProxy module for these vehicles: ``mode AUTO``, ``mode MISSION``, ``mode MANUAL``, and
-``auto`` / ``mission`` / ``manual`` typed alone (issue 15).
+``auto`` / ``mission`` / ``manual`` typed alone.
 
 Load it in MAVProxy (1.8.75; this project's package must be importable by MAVProxy's Python,
 as it is in the project's ``.venv``)::
