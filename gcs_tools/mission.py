@@ -171,6 +171,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                     f"{HEARTBEAT_TIMEOUT:g})")
     ap.add_argument("--no-report", action="store_true",
                     help="skip telemetry.csv, summary.json and the plots")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="write telemetry.csv and summary.json but no plots (quicker; "
+                    "python -m gcs_tools.report DIR draws them later)")
     ap.add_argument("--print-commands", action="store_true",
                     help="print the plant and autopilot command lines for starting them by "
                     "hand (for --no-spawn) and exit")
@@ -248,6 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         json=args.json,
         gcs_out=args.gcs_out,
         report=not args.no_report,
+        plots=not args.no_plots,
     )
     if args.print_commands:
         print_commands(sc, args.scenario, options)

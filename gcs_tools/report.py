@@ -290,14 +290,14 @@ def write_report(out_dir: Path, sc: Scenario, tlog: Path | None = None,
                  status: str = "completed", runner: dict[str, Any] | None = None,
                  plots: bool = True) -> dict[str, Any]:
     """telemetry.csv, summary.json and the plots in ``out_dir``; returns the summary."""
-    from gcs_tools.plots import plot_run  # matplotlib only when plotting
-
     out_dir = Path(out_dir)
     run = load_run(str(tlog or out_dir / "telemetry.tlog"), sc)
     summary = summarize(run, sc, status, runner)
     write_csv(run, out_dir / "telemetry.csv")
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     if plots:
+        from gcs_tools.plots import plot_run  # matplotlib (a second of start-up) only then
+
         summary_plots = plot_run(run, sc, out_dir)
         summary["plots"] = [p.name for p in summary_plots]
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n",

@@ -42,6 +42,7 @@ class RunOptions:
     gcs_out: tuple[str, int] | None = None  # relay everything received to this address
     tty: bool | None = None  # redraw the status line in place (None: if the stream is a TTY)
     report: bool = True  # write telemetry.csv, summary.json and the plots
+    plots: bool = True  # the report's plots too (--no-plots: CSV and summary only)
     loss_timeout: float = LOSS_TIMEOUT  # --no-spawn: silence after which a vehicle is lost
     pin: bool = True  # pin the processes to CPUs (gcs_tools.placement); --no-pin
 

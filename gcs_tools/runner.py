@@ -455,7 +455,7 @@ class Run:
         }
         try:
             self.summary = write_report(self.out_dir, self.scenario, status=status,
-                                        runner=runner)
+                                        runner=runner, plots=self.options.plots)
         except Exception as e:  # a report bug must not hide the run's own outcome
             log.exception("report failed")
             self.fail(f"report failed: {e} (the tlog is {self.out_dir / 'telemetry.tlog'}; "

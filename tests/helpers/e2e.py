@@ -21,9 +21,12 @@ from tests.helpers import ROOT
 SCENARIOS = ROOT / "scenarios"
 
 
-def start_mission(tmp: Path, scenario: dict | Path,
-                  extra: list[str] | None = None) -> tuple[subprocess.Popen, Path]:
-    """Start mission.py on a scenario (a dict is written to a file first); (process, run dir)."""
+def start_mission(tmp: Path, scenario: dict | Path, extra: list[str] | None = None,
+                  plots: bool = False) -> tuple[subprocess.Popen, Path]:
+    """Start mission.py on a scenario (a dict is written to a file first); (process, run dir).
+    Without ``plots`` the run's report has no PNGs (``--no-plots``: matplotlib's start-up and
+    drawing are a second or two of CPU per run, and only tests/e2e/test_run_outputs.py and
+    the stand-in runs look at plots)."""
     if isinstance(scenario, dict):
         src = tmp / "scenario.yaml"
         src.write_text(yaml.safe_dump(scenario))
@@ -31,7 +34,7 @@ def start_mission(tmp: Path, scenario: dict | Path,
         src = scenario
     out = tmp / "run"
     cmd = [sys.executable, str(ROOT / "gcs_tools" / "mission.py"), str(src), "--out", str(out),
-           "--ports", "auto", "--quiet", *(extra or [])]
+           "--ports", "auto", "--quiet", *(() if plots else ("--no-plots",)), *(extra or [])]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     return proc, out

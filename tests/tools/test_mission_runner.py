@@ -266,6 +266,18 @@ def test_json_mode_prints_only_the_summary_on_stdout(
 
 
 @pytest.mark.e2e
+def test_no_plots_writes_the_csv_and_summary_only(tmp_path: Path) -> None:
+    """--no-plots (RunOptions.plots): telemetry.csv and summary.json, no PNG."""
+    run = _run(tmp_path, FakeLauncher(tmp_path / "flags"), report=True, plots=False)
+    assert run.execute() == EXIT_OK
+    out = tmp_path / "run"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["vehicles"] and "plots" not in summary
+    assert (out / "telemetry.csv").stat().st_size > 0
+    assert not list(out.glob("*.png"))
+
+
+@pytest.mark.e2e
 def test_attach_mode_with_stand_ins(tmp_path: Path) -> None:
     """--no-spawn: vehicles started by someone else; the run ends when their telemetry
     reaches the duration and stays there; nothing is started or stopped."""
