@@ -61,6 +61,7 @@ def test_other_scenario_several_lines_four_vehicles(tmp_path):
     scenario = {
         "name": "zigzag",
         "duration": 290,
+        "control_rate": 50.0,  # the corners, not the rate, are under test: half the CPU
         "path": [[0.0, 0.0, 20.0], [-141.4, -141.4, 20.0], [-141.4, -261.4, 25.0],
                  [-141.4, -1500.0, 25.0]],
         "speed": 1.8,

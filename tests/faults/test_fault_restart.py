@@ -59,6 +59,7 @@ def _window(ts: np.ndarray, values: np.ndarray, t0: float, t1: float = np.inf) -
 def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path):
     sc_dict = {
         "name": "restart", "duration": 400.0, "path": PATH, "speed": U_D,
+        "control_rate": 50.0,  # the fault, not the rate, is under test: half the CPU
         "formation": {"links": [[1, 2, 4.0]]},
         "vehicles": [{"id": 1, "offset": [0, -8, 0], "start": {"cross_track": [2, 0], "u": 2}},
                      {"id": 2, "offset": [0, 8, 0], "start": {"cross_track": [-2, 0], "u": 2}}],
@@ -123,6 +124,7 @@ def test_comms_blackout_keeps_lines_at_u_d_and_the_formation_reforms(tmp_path):
     t0, t1 = 5.0, 65.0
     sc_dict = {
         "name": "blackout", "duration": 130.0, "path": PATH, "speed": U_D,
+        "control_rate": 50.0,
         "formation": {"links": [[1, 2, 4.0]]},
         "vehicles": [{"id": 1, "offset": [0, -8, 0], "start": {"along": 30.0, "u": 2.0}},
                      {"id": 2, "offset": [0, 8, 0], "start": {"u": 2.0}}],
