@@ -94,9 +94,9 @@ def cluster(tmp: Path, workers: int = 2) -> Iterator[Cluster]:
         c.stop()
 
 
-def _sweep(out: Path, *extra: str) -> list[str]:
+def _sweep(out: Path, *extra: str, latencies: str = "0,0.2") -> list[str]:
     return [sys.executable, "-m", "gcs_tools.sweep", str(SCENARIO), "--set",
-            "comms.loss.p=0,0.5", "--set", "comms.latency=0,0.2", "--duration", "10",
+            "comms.loss.p=0,0.5", "--set", f"comms.latency={latencies}", "--duration", "10",
             "--out", str(out), *extra]
 
 
@@ -158,7 +158,9 @@ def test_killed_worker_run_is_retried_on_the_other(tmp_path):
     with cluster(tmp_path / "cluster") as c:
         addresses = c.worker_addresses()
         victim = c.workers[0]
-        sweep = subprocess.Popen(_sweep(out, "--cluster", c.address, "--no-report"), cwd=tmp_path,
+        # Two runs, one per worker: the victim's is the one retried.
+        sweep = subprocess.Popen(_sweep(out, "--cluster", c.address, "--no-report",
+                                        latencies="0"), cwd=tmp_path,
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             deadline = time.monotonic() + 300
@@ -181,7 +183,7 @@ def test_killed_worker_run_is_retried_on_the_other(tmp_path):
             time.sleep(0.5)
         assert not _alive(doomed)
     rows = _rows(out)
-    assert len(rows) == 4 and all(r["exit_status"] == "0" for r in rows), rows
+    assert len(rows) == 2 and all(r["exit_status"] == "0" for r in rows), rows
     retried = [r for r in rows if r["attempts"] != "1"]
     assert len(retried) == 1, rows
     assert retried[0]["attempts"] == "2"
