@@ -183,7 +183,7 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
     from scenario.loader import load_scenario
     from tests.helpers.e2e import SCENARIOS, run_mission
 
-    duration = 150.0
+    duration, settled = 100.0, 70.0  # the paper run: |e| < 1 m after 47.4 s, formation 20.9 s
     scenario = SCENARIOS / "paper-fig3.4.yaml"
     sc = load_scenario(scenario)
     fleet = subprocess.Popen(
@@ -232,12 +232,13 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
         for v in sc.vehicles:
             tr = tracks[v.id]
             assert tr.t[-1] >= duration - 1.0, v.id
-            worst[v.id] = float(np.max(tr.e_norm[tr.t >= 120.0]))
+            worst[v.id] = float(np.max(tr.e_norm[tr.t >= settled]))
             assert worst[v.id] < 1.0, v.id  # on its own line
         ts, spread = formation_error(tracks)
-        late = float(np.max(spread[ts >= 120.0]))
+        late = float(np.max(spread[ts >= settled]))
         assert late < 0.5  # in formation
-        print(f"{name}: max |e| after 120 s {worst}, formation error after 120 s {late:.3f} m")
+        print(f"{name}: max |e| after {settled:g} s {worst}, formation error after "
+              f"{settled:g} s {late:.3f} m")
     for v in sc.vehicles:  # and where the mission runner's vehicles are
         ours, theirs = mavsdk_tracks[v.id], runner_tracks[v.id]
         t_end = min(ours.t[-1], theirs.t[-1])
