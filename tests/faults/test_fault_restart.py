@@ -65,12 +65,13 @@ def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path)
                      {"id": 2, "offset": [0, 8, 0], "start": {"cross_track": [-2, 0], "u": 2}}],
         "comms": {"period": 0.5, "latency": 0.1},
     }
-    # Paced, so that the lone survivor does not cover hundreds of simulated seconds while the
-    # restarted autopilot starts up (wall time). The outage itself is measured in simulated
-    # time: the hung autopilot is killed once the survivor has gone OUTAGE s past the drop, so
-    # the drift is the same on a quiet and on a loaded machine.
+    # Paced (10 x real time), so that the lone survivor does not cover hundreds of simulated
+    # seconds while the restarted autopilot starts up (wall time: 10 s under two CPU hogs).
+    # The outage itself is measured in simulated time: the hung autopilot is killed once the
+    # survivor has gone OUTAGE s past the drop, so the drift is the same on a quiet and on a
+    # loaded machine.
     proc, out = start_mission(tmp_path, sc_dict,
-                              extra=["--on-loss", "restart", "--max-speed", "20"])
+                              extra=["--on-loss", "restart", "--max-speed", "10"])
     try:
         log, plant_log = out / "mission.log", out / "plant.log"
         assert wait_for(lambda: log.exists() and "armed and started" in log.read_text(), 60.0,
@@ -111,9 +112,12 @@ def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path)
 
     # It drifted while it was out, and the formation re-formed.
     ts, spread = formation_error(tracks)
-    t_lost = tracks[2].t[np.flatnonzero(np.diff(tracks[2].t) > 1.0)[0]]
+    gap = np.flatnonzero(np.diff(tracks[2].t) > 1.0)[0]
+    t_lost, t_back = tracks[2].t[gap], tracks[2].t[gap + 1]
     assert np.max(_window(ts, spread, t_lost)) > 10.0, "no drift: the fault did not bite"
     end = sc.duration
+    # Re-forming takes about a minute of simulated time after the rejoin.
+    assert t_back < end - 120.0, f"vehicle 2 rejoined at t = {t_back:.0f} s: too late to check"
     assert np.max(_window(ts, spread, end - 40.0)) < 0.5
     for j, tr in tracks.items():
         assert np.max(tr.e_norm[tr.t >= end - 40.0]) < 1.0, f"vehicle {j}"

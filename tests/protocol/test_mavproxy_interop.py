@@ -95,6 +95,19 @@ class Mavproxy:
                 return m
         pytest.fail(f"MAVProxy never printed {pattern!r}; it said:\n" + "\n".join(self.seen))
 
+    def caught_up(self, message: str, t_sim: float, timeout: float = 120.0) -> None:
+        """Wait until MAVProxy's newest ``message`` (``status MESSAGE``) is stamped at or after
+        ``t_sim`` simulated s."""
+        deadline = time.monotonic() + timeout
+        last = -1.0
+        while time.monotonic() < deadline:
+            self.send(f"status {message}")
+            last = int(self.expect(rf"{message} {{time_boot_ms : (\d+)").group(1)) / 1000.0
+            if last >= t_sim:
+                return
+            time.sleep(1.0)
+        pytest.fail(f"MAVProxy's newest {message} is from t = {last:g} s, not {t_sim:g} s")
+
     def param(self, name: str, timeout: float = 10.0) -> float:
         """``param show NAME``: the value in MAVProxy's table (the prompt may prefix it)."""
         self.send(f"param show {name}")
@@ -189,10 +202,10 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
             assert fleet.plant is not None
             fleet.plant.popen.wait(timeout=120)  # lockstep: the plant exits at the duration
             fleet.check()
-            # MAVProxy may still be working through the last seconds of telemetry.
-            mp.send("status")
-            mp.expect(r"Counters: MasterIn")
-            time.sleep(1.0)
+            # MAVProxy may still be working through the last seconds of telemetry (on a
+            # loaded machine, tens of seconds of them): wait until it has read the last one.
+            mp.caught_up("LOCAL_POSITION_NED", duration - 2.0)
+            time.sleep(1.0)  # its log writer's queue
         finally:
             mp.close()
     t, s = _positions(tmp_path / "mav.tlog", 1)
