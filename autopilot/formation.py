@@ -103,7 +103,6 @@ class Formation:
         self.error = 0.0  # max |xi_j - xi_i_hat| over the live neighbours, m
         self.link_wait = link_wait
         self.gave_up = 0  # times a step went on without a neighbour's owed broadcast
-        self._outgoing: tuple[float, float, tuple[float, float, float]] | None = None
 
     @classmethod
     @contextmanager
@@ -147,32 +146,46 @@ class Formation:
 
     def step(self, t: float, xi: float, xi_dot: float,
              pos: tuple[float, float, float]) -> tuple[float, float]:
-        """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
-        slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
-        and the plant waits for the command only."""
-        samples = self._receive(t, pos) if self.channel is not None else []
-        for ev in self.estimator.update(t, samples):
+        """(u_c, u_c_dot) at simulated time t; the own xi goes out now if this vehicle's slot is
+        due. Sent here, before the control laws and the actuator command rather than after them:
+        the neighbours wait at their next step until it is in (comms.arrivals), so the sooner it
+        leaves, the less they wait (a Zenoh put costs the sender some 70 us of CPU, the wait for
+        it costs every vehicle of the lockstep a cycle's worth)."""
+        channel = self.channel
+        samples = self._receive(t, pos) if channel is not None else ()
+        estimator = self.estimator
+        for ev in estimator.update(t, samples):
             if ev.kind == "timeout":
                 self.notify(f"Neighbour {ev.sender} silent {t - ev.last_sample_t:.1f}s: dropped")
             else:
                 self.notify(f"Neighbour {ev.sender} live")
-        u_c, u_c_dot = self.estimator.command(t, self.u_d, self.a, xi, xi_dot)
+        terms = estimator.terms(t, self.u_d)
+        u_c, u_c_dot = estimator.command_from(terms, self.u_d, self.a, xi, xi_dot)
         err = 0.0
-        for _, xi_hat, _ in self.estimator.terms(t, self.u_d):
+        for _, xi_hat, _ in terms:
             err = max(err, abs(xi - xi_hat))
         self.error = err
-        self._outgoing = (t, xi, pos)
+        if channel is not None:
+            channel.maybe_publish(t, xi, pos)
         return u_c, u_c_dot
 
     def _receive(self, t: float, pos: tuple[float, float, float]) -> list:
-        """The samples due at t, once every owed broadcast is in (module docstring)."""
+        """The samples due at t, once every owed broadcast is in (module docstring).
+
+        While waiting (lockstep), the bus is drained only at a step that owes a broadcast the
+        channel lacks, or while a neighbour is given up on: any other packet still on the bus
+        was sent too late to be due at t (comms.arrivals), so leaving it there changes nothing
+        but saves a Zenoh poll per neighbour and step."""
         channel = self.channel
         assert channel is not None
-        channel.ingest(t)
         if self.link_wait > 0.0 and self.gamma:
-            owed = channel.owed(t, self.gamma)
-            if owed:
-                self._wait_for(t, owed)
+            if channel.owed(t, self.gamma) or channel.gave_up_on_any:
+                channel.ingest(t)
+                owed = channel.owed(t, self.gamma)
+                if owed:
+                    self._wait_for(t, owed)
+        else:
+            channel.ingest(t)
         return channel.take(t, pos)
 
     def _wait_for(self, t: float, owed: list[int]) -> None:
@@ -200,12 +213,6 @@ class Formation:
         self.log.warning("t=%.2f: going on without neighbour %d's due sample (%s): this run may "
                          "differ from another with the same seed", t, sender, why)
         self.notify(f"Neighbour {sender} sample not in at t={t:.2f} ({why}): run may differ")
-
-    def publish(self) -> None:
-        """Broadcast the xi of the last :meth:`step` if this vehicle's TDMA slot is due."""
-        if self._outgoing is not None and self.channel is not None:
-            self.channel.maybe_publish(*self._outgoing)
-        self._outgoing = None
 
     def link_summary(self, t: float) -> list[tuple[str, float]]:
         """Link statistics as (NAMED_VALUE_FLOAT name, value) pairs."""
