@@ -70,7 +70,6 @@ def _instrument(module: str) -> Callable[[], int]:
             (channel.FormationChannel, "take", "      link model (channel.take)"),
             (channel.FormationChannel, "ingest", "      bus into the channel (channel.ingest)"),
             (channel.FormationChannel, "owed", "      owed broadcasts (channel.owed)"),
-            (formation.Formation, "_wait_for", "      wait for the owed ones"),
             (bus.FormationBus, "publish", "      Zenoh put (the own broadcast)"),
             (vehicle.Vehicle, "after_command", "  after the command (telemetry)"),
             (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),
