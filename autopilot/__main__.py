@@ -281,9 +281,8 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
                  assembler: hil.SensorAssembler, vehicle: Vehicle) -> bool:
     """Answer every sensor sample waiting on the plant socket; True if any arrived.
 
-    The actuator command goes out before the telemetry: the plant (and every other vehicle in
-    the lockstep) waits for the former only. The neighbour broadcast leaves before both
-    (autopilot.formation.Formation.step): the neighbours wait for it at their next step.
+    The actuator command goes out before the neighbour broadcast and the telemetry: the plant
+    (and every other vehicle in the lockstep) waits for the former only.
     """
     got = False
     while True:

@@ -103,6 +103,7 @@ class Formation:
         self.error = 0.0  # max |xi_j - xi_i_hat| over the live neighbours, m
         self.link_wait = link_wait
         self.gave_up = 0  # times a step went on without a neighbour's owed broadcast
+        self._outgoing: tuple[float, float, tuple[float, float, float]] | None = None
 
     @classmethod
     @contextmanager
@@ -146,11 +147,9 @@ class Formation:
 
     def step(self, t: float, xi: float, xi_dot: float,
              pos: tuple[float, float, float]) -> tuple[float, float]:
-        """(u_c, u_c_dot) at simulated time t; the own xi goes out now if this vehicle's slot is
-        due. Sent here, before the control laws and the actuator command rather than after them:
-        the neighbours wait at their next step until it is in (comms.arrivals), so the sooner it
-        leaves, the less they wait (a Zenoh put costs the sender some 70 us of CPU, the wait for
-        it costs every vehicle of the lockstep a cycle's worth)."""
+        """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
+        slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
+        and the plant waits for the command only."""
         channel = self.channel
         samples = self._receive(t, pos) if channel is not None else ()
         estimator = self.estimator
@@ -165,8 +164,7 @@ class Formation:
         for _, xi_hat, _ in terms:
             err = max(err, abs(xi - xi_hat))
         self.error = err
-        if channel is not None:
-            channel.maybe_publish(t, xi, pos)
+        self._outgoing = (t, xi, pos)
         return u_c, u_c_dot
 
     def _receive(self, t: float, pos: tuple[float, float, float]) -> list:
@@ -213,6 +211,12 @@ class Formation:
         self.log.warning("t=%.2f: going on without neighbour %d's due sample (%s): this run may "
                          "differ from another with the same seed", t, sender, why)
         self.notify(f"Neighbour {sender} sample not in at t={t:.2f} ({why}): run may differ")
+
+    def publish(self) -> None:
+        """Broadcast the xi of the last :meth:`step` if this vehicle's TDMA slot is due."""
+        if self._outgoing is not None and self.channel is not None:
+            self.channel.maybe_publish(*self._outgoing)
+        self._outgoing = None
 
     def link_summary(self, t: float) -> list[tuple[str, float]]:
         """Link statistics as (NAMED_VALUE_FLOAT name, value) pairs."""

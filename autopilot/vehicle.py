@@ -429,9 +429,9 @@ class Vehicle(ClientRequests, TelemetrySender):
         return (self.mode_flags & ARMED_AUTO) == ARMED_AUTO
 
     def after_command(self) -> None:
-        """What a control step sends besides the actuator command, once that has left: the
-        telemetry due to the ground stations (the own along-path position left before the
-        command, in Formation.step)."""
+        """What a control step sends besides the actuator command, once that has left: the own
+        along-path position to the neighbours, the telemetry due to the ground stations."""
+        self.formation.publish()
         self.send_due_telemetry()
 
 
