@@ -150,40 +150,29 @@ class Formation:
         """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
         slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
         and the plant waits for the command only."""
-        channel = self.channel
-        samples = self._receive(t, pos) if channel is not None else ()
-        estimator = self.estimator
-        for ev in estimator.update(t, samples):
+        samples = self._receive(t, pos) if self.channel is not None else []
+        for ev in self.estimator.update(t, samples):
             if ev.kind == "timeout":
                 self.notify(f"Neighbour {ev.sender} silent {t - ev.last_sample_t:.1f}s: dropped")
             else:
                 self.notify(f"Neighbour {ev.sender} live")
-        terms = estimator.terms(t, self.u_d)
-        u_c, u_c_dot = estimator.command_from(terms, self.u_d, self.a, xi, xi_dot)
+        u_c, u_c_dot = self.estimator.command(t, self.u_d, self.a, xi, xi_dot)
         err = 0.0
-        for _, xi_hat, _ in terms:
+        for _, xi_hat, _ in self.estimator.terms(t, self.u_d):
             err = max(err, abs(xi - xi_hat))
         self.error = err
         self._outgoing = (t, xi, pos)
         return u_c, u_c_dot
 
     def _receive(self, t: float, pos: tuple[float, float, float]) -> list:
-        """The samples due at t, once every owed broadcast is in (module docstring).
-
-        While waiting (lockstep), the bus is drained only at a step that owes a broadcast the
-        channel lacks, or while a neighbour is given up on: any other packet still on the bus
-        was sent too late to be due at t (comms.arrivals), so leaving it there changes nothing
-        but saves a Zenoh poll per neighbour and step."""
+        """The samples due at t, once every owed broadcast is in (module docstring)."""
         channel = self.channel
         assert channel is not None
+        channel.ingest(t)
         if self.link_wait > 0.0 and self.gamma:
-            if channel.owed(t, self.gamma) or channel.gave_up_on_any:
-                channel.ingest(t)
-                owed = channel.owed(t, self.gamma)
-                if owed:
-                    self._wait_for(t, owed)
-        else:
-            channel.ingest(t)
+            owed = channel.owed(t, self.gamma)
+            if owed:
+                self._wait_for(t, owed)
         return channel.take(t, pos)
 
     def _wait_for(self, t: float, owed: list[int]) -> None:

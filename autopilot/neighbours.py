@@ -161,13 +161,7 @@ class NeighbourEstimator:
     def command(self, t: float, u_d: float, a: float, xi_own: float, xi_own_dot: float,
                 u_d_dot: float = 0.0) -> tuple[float, float]:
         """(u_c, continuous u_c_dot) of (3.51) at time t from the live neighbours."""
-        return self.command_from(self.terms(t, u_d), u_d, a, xi_own, xi_own_dot, u_d_dot)
-
-    @staticmethod
-    def command_from(terms: list[tuple[float, float, float]], u_d: float, a: float,
-                     xi_own: float, xi_own_dot: float,
-                     u_d_dot: float = 0.0) -> tuple[float, float]:
-        """:meth:`command` from :meth:`terms` already taken (a caller that needs them too)."""
+        terms = self.terms(t, u_d)
         return (commanded_speed(u_d, a, xi_own, terms),
                 commanded_speed_rate(a, xi_own, xi_own_dot, terms, u_d_dot))
 

@@ -161,10 +161,7 @@ class FormationBus:
         session = zenoh.open(self._config)
         self._session = session
         try:
-            # express: each sample leaves at once, never held back to fill a batch (one 44-byte
-            # put per slot; a receiver of the lockstep waits for it, comms.arrivals)
-            self._publisher = session.declare_publisher(along_key(self.fleet, self.sysid),
-                                                        express=True)
+            self._publisher = session.declare_publisher(along_key(self.fleet, self.sysid))
             self._keep.append(
                 session.liveliness().declare_token(alive_key(self.fleet, self.sysid)))
             self._keep.append(session.declare_queryable(gamma_key(self.fleet, self.sysid),

@@ -222,8 +222,6 @@ class FormationChannel:
     def owed(self, t_sim: float, senders: Iterable[int]) -> list[int]:
         """The senders (of ``senders``, not given up) with a broadcast that can be due at t_sim
         and has not arrived yet (comms.arrivals)."""
-        if self._start is None:
-            self._start = t_sim  # the first step, whether or not it drained the bus
         limit = owed_through(t_sim, self.lag)
         out = []
         for i in senders:
@@ -231,7 +229,8 @@ class FormationChannel:
                 continue
             nxt = self._next.get(i)
             if nxt is None:
-                nxt = self._next[i] = self._expected.first_from(i, self._start)
+                start = self._start if self._start is not None else t_sim
+                nxt = self._next[i] = self._expected.first_from(i, start)
             if nxt <= limit:
                 out.append(i)
         return out
@@ -243,11 +242,6 @@ class FormationChannel:
     @property
     def given_up(self) -> frozenset[int]:
         return frozenset(self._given_up)
-
-    @property
-    def gave_up_on_any(self) -> bool:
-        """True while some sender is given up on (its next packet must be drained to end it)."""
-        return bool(self._given_up)
 
     def take(self, t_sim: float, own_pos: tuple[float, float, float]) -> list[Sample]:
         """Draw the fate of the packets whose instant has come, hand over the due samples."""
