@@ -149,7 +149,10 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
         "path": [[0.0, 0.0, 20.0], [2000.0, 0.0, 20.0]], "speed": 2.0,
         "vehicles": [{"id": 1, "start": {"cross_track": [0.0, 0.0], "u": 0.5}}],
     }))  # fmt: skip
-    with Fleet(scenario, tmp_path / "fleet", ports="auto") as fleet:
+    # Paced at 5x real time: at full lockstep speed a loaded machine's MAVProxy (one Python
+    # process decoding every message) fell behind and the kernel dropped the datagrams it had
+    # no room for, the last 9 s of the run among them.
+    with Fleet(scenario, tmp_path / "fleet", ports="auto", max_speed=5.0) as fleet:
         mp = Mavproxy(fleet.gcs[1][1], tmp_path)
         try:
             mp.expect(rf"Loaded module {MODULE}")  # --load-module: before MAVProxy's own mode
@@ -202,8 +205,8 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
             assert fleet.plant is not None
             fleet.plant.popen.wait(timeout=120)  # lockstep: the plant exits at the duration
             fleet.check()
-            # MAVProxy may still be working through the last seconds of telemetry (on a
-            # loaded machine, tens of seconds of them): wait until it has read the last one.
+            # MAVProxy may still be working through the last seconds of telemetry: wait until
+            # it has read the last one.
             mp.caught_up("LOCAL_POSITION_NED", duration - 2.0)
             time.sleep(1.0)  # its log writer's queue
         finally:
