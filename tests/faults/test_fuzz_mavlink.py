@@ -91,6 +91,15 @@ def test_fuzz_at_the_gcs_and_plant_ports_during_a_run(tmp_path):
                     times.append(att.time_boot_ms if att is not None else None)
                 fuzzer.join()
                 fuzz_wall = time.monotonic() - t0
+                # The track check below wants 20 s of simulated time past the start, however
+                # far the run got during the fuzz (the machine's speed).
+                deadline = time.monotonic() + 120.0
+                while time.monotonic() < deadline:
+                    gcs.send(gcs.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
+                                                      0, 0, 0))
+                    if gcs.expect("ATTITUDE", 1.0, where=lambda m: m.time_boot_ms > 21_000):
+                        break
+                    gcs.inbox.clear()
                 time.sleep(0.5)
             # The second GCS got an answer to every read (retrying as a GCS does), each the
             # right value, and telemetry whose simulated clock kept moving (a datagram may be
