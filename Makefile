@@ -5,8 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SCENARIO ?= scenarios/paper-fig3.4.yaml
 OUT ?= runs/demo
-# make test: the suite on both cores (pytest-xdist); PYTEST_ARGS= (empty) runs it in one process.
-PYTEST_ARGS ?= -n 2
+# make test: the suite on both cores (pytest-xdist; loadgroup keeps the tests sharing a run on one
+# worker, tests/conftest.py); PYTEST_ARGS= (empty) runs it in one process.
+PYTEST_ARGS ?= -n 2 --dist loadgroup
 
 .PHONY: setup demo test lint bench clean
 

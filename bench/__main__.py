@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import os
 import platform
 import shutil
@@ -282,6 +283,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--rt-vehicles", type=int, default=30)
     ap.add_argument("--rt-duration", type=float, default=20.0,
                     help="simulated (= wall) s per real-time run (default 20)")
+    ap.add_argument("--paper-duration", type=float, metavar="S",
+                    help="simulated s of the paper, paper-nopin, inprocess and transport "
+                    "cases (default the scenario's 300 s, 60 with --quick)")
     ap.add_argument("--quick", action="store_true",
                     help="1 run per case, 60 s paper mission, 10 s scale/real-time runs")
     ap.add_argument("--out", type=Path, default=ROOT / "bench.json",
@@ -289,6 +293,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.quick:
         args.repeat, args.scale_duration, args.rt_duration = 1, 10.0, 10.0
+        if args.paper_duration is None:
+            args.paper_duration = 60.0
+    if args.paper_duration is not None and not (math.isfinite(args.paper_duration)
+                                                and args.paper_duration > 0.0):
+        ap.error(f"--paper-duration must be a number of seconds > 0, got {args.paper_duration:g}")
     return args
 
 
@@ -310,7 +319,8 @@ def main(argv: list[str] | None = None) -> int:
 def _bench(args: argparse.Namespace) -> int:
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     result: dict[str, Any] = {"machine": machine(), "repeat": args.repeat, "cases": {}}
-    paper_extra = ["--duration", "60"] if args.quick else []
+    paper_s = args.paper_duration or float(yaml.safe_load(PAPER.read_text())["duration"])
+    paper_extra = [] if args.paper_duration is None else ["--duration", f"{paper_s:g}"]
     folder = Path(tempfile.mkdtemp(prefix="auv-bench-scenarios-"))
     try:
         for case in cases:
@@ -320,19 +330,19 @@ def _bench(args: argparse.Namespace) -> int:
                 env, extra = PAPER_VARIANTS.get(case, ({}, []))
                 res = repeat(args.repeat, lambda w, e=env, x=paper_extra + extra:
                              sitl_run(PAPER, w, x, e or None))
-                res["vehicles"], res["sim_s"] = 3, 60.0 if args.quick else 300.0
+                res["vehicles"], res["sim_s"] = 3, paper_s
                 if env or extra:
                     res["variant"] = {"env": env, "args": extra}
             elif case == "inprocess":
                 src = PAPER
-                if args.quick:
+                if args.paper_duration is not None:
                     data = yaml.safe_load(PAPER.read_text())
-                    data["duration"] = 60.0
+                    data["duration"] = paper_s
                     src = _scenario_file(data, folder)
                 res = repeat(args.repeat, lambda w, s=src: inprocess_run(s, w))
             elif case == "transport":
                 res = repeat(args.repeat, lambda w: transport_run(PAPER, w, paper_extra))
-                res["vehicles"], res["sim_s"] = 3, 60.0 if args.quick else 300.0
+                res["vehicles"], res["sim_s"] = 3, paper_s
             elif case == "scale":
                 res = {}
                 for n in (int(x) for x in args.scale.split(",")):

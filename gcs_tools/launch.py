@@ -85,9 +85,13 @@ class Launcher:
 
 
 def child_env() -> dict[str, str]:
-    """PYTHONPATH with the repository first, so ``-m plant_sim`` works from the run folder."""
+    """PYTHONPATH with the repository first, so ``-m plant_sim`` works from the run folder;
+    OPENBLAS_NUM_THREADS 1 unless the user set it: every process of a run is single-threaded
+    (no BLAS call of any size), and OpenBLAS's thread pool only costs each one start-up CPU
+    (0.13 s of 0.6 s for an autopilot, bench/README.md)."""
     existing = os.environ.get("PYTHONPATH")
-    return {"PYTHONPATH": str(REPO_ROOT) + (os.pathsep + existing if existing else "")}
+    return {"PYTHONPATH": str(REPO_ROOT) + (os.pathsep + existing if existing else ""),
+            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
 
 
 class CpuPinning:

@@ -37,12 +37,13 @@ def _link_totals(out) -> dict[str, float]:
     return totals
 
 
-def test_paper_formation_fig_3_4(tmp_path):
-    """The paper's scenario, perfect link: every |e| < 1 m and the along-track formation error
-    < 0.5 m by 120 s, every x-velocity within 0.02 m/s of u_d at the end; each vehicle on its
-    own (D_y, D_z) line."""
-    out, sc, tracks = run_mission(tmp_path, SCENARIOS / "paper-fig3.4.yaml",
-                                  extra=["--duration", "150"])
+@pytest.mark.xdist_group("paper_run")
+def test_paper_formation_fig_3_4(paper_run):
+    """The paper's scenario (150 s, tests/conftest.py), perfect link: every |e| < 1 m and the
+    along-track formation error < 0.5 m by 120 s, every x-velocity within 0.02 m/s of u_d at
+    the end; each vehicle on its own (D_y, D_z) line."""
+    sc, tracks = paper_run.scenario, paper_run.tracks
+    assert sc.duration == 150.0 and tracks[1].t[-1] >= 149.0
     for v in sc.vehicles:
         tr = tracks[v.id]
         late = tr.t >= 120.0

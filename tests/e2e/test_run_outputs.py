@@ -2,9 +2,10 @@
 against an independent computation from the tlog with plain pymavlink (``mavutil``) and
 numpy, not with gcs_tools.analysis.
 
-One real run of the paper's scenario, shortened to 70 s (every cross-track error settles
-under 1 m by ~50 s, the formation error under 0.5 m by ~21 s), ~10 s; plus the report of a
-synthetic 300 s, three-vehicle tlog with known errors (timing and exact figures), ~5 s.
+One real run of the paper's scenario, shortened to 150 s (every cross-track error settles
+under 1 m by ~50 s, the formation error under 0.5 m by ~21 s): tests/conftest.py's
+``paper_run``, which the formation and MAVSDK tests share; plus the report of a synthetic
+300 s, three-vehicle tlog with known errors (timing and exact figures), ~5 s.
 """
 
 from __future__ import annotations
@@ -12,9 +13,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,11 +25,11 @@ from pymavlink.dialects.v20 import common as M
 from gcs_tools.report import CSV_COLUMNS, write_report
 from gcs_tools.tlog import TlogWriter
 from scenario.loader import load_scenario
-from tests.helpers.e2e import ROOT, SCENARIOS
+from tests.helpers.e2e import PAPER_RUN_DURATION, SCENARIOS, PaperRun
 
 PLOTS = ("plot_cross_track.png", "plot_velocity.png", "plot_xy.png", "plot_depth.png",
          "plot_formation.png", "plot_overview.png")
-DURATION = 70.0
+DURATION = PAPER_RUN_DURATION
 
 
 # ---- the independent computation --------------------------------------------------------
@@ -100,22 +98,9 @@ def _independent(tlog: Path, sc) -> dict:
 # ---- one real run -----------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def paper_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str]:
-    """mission.py on the paper's scenario with --json (not --quiet): (run folder, the JSON
-    printed on stdout, stderr)."""
-    out = tmp_path_factory.mktemp("paper") / "run"
-    cmd = [sys.executable, str(ROOT / "gcs_tools" / "mission.py"),
-           str(SCENARIOS / "paper-fig3.4.yaml"), "--out", str(out), "--ports", "auto",
-           "--duration", f"{DURATION:g}", "--json"]
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600,
-                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    assert res.returncode == 0, f"{res.stdout}\n{res.stderr}"
-    return out, json.loads(res.stdout), res.stderr  # stdout is the JSON and nothing else
-
-
-def test_run_folder_has_everything(paper_run: tuple[Path, dict, str]) -> None:
-    out, printed, stderr = paper_run
+@pytest.mark.xdist_group("paper_run")
+def test_run_folder_has_everything(paper_run: PaperRun) -> None:
+    out, printed, stderr = paper_run.out, paper_run.printed, paper_run.stderr
     for name in ("scenario.yaml", "mission.waypoints", "telemetry.tlog", "telemetry.csv",
                  "summary.json", "mission.log", "plant.log", "autopilot-1.log",
                  "autopilot-2.log", "autopilot-3.log", *PLOTS):
@@ -134,10 +119,9 @@ def test_run_folder_has_everything(paper_run: tuple[Path, dict, str]) -> None:
             assert len(img.convert("RGB").getcolors(1 << 20) or []) > 20, name
 
 
-def test_summary_agrees_with_an_independent_computation(
-    paper_run: tuple[Path, dict, str]
-) -> None:
-    out, summary, _ = paper_run
+@pytest.mark.xdist_group("paper_run")
+def test_summary_agrees_with_an_independent_computation(paper_run: PaperRun) -> None:
+    out, summary = paper_run.out, paper_run.printed
     sc = load_scenario(out / "scenario.yaml")
     ref = _independent(out / "telemetry.tlog", sc)
 
@@ -166,8 +150,9 @@ def test_summary_agrees_with_an_independent_computation(
     assert summary["wall"]["real_time_factor"] == pytest.approx(ref["rtf"], rel=1e-3)
 
 
-def test_csv_rows_join_the_streams(paper_run: tuple[Path, dict, str]) -> None:
-    out, _, _ = paper_run
+@pytest.mark.xdist_group("paper_run")
+def test_csv_rows_join_the_streams(paper_run: PaperRun) -> None:
+    out = paper_run.out
     sc = load_scenario(out / "scenario.yaml")
     ref = _independent(out / "telemetry.tlog", sc)
     with open(out / "telemetry.csv", newline="") as f:

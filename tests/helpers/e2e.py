@@ -6,9 +6,11 @@ one machine do not collide; mission.py stops every process it started.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -19,6 +21,7 @@ from scenario.model import Scenario
 from tests.helpers import ROOT
 
 SCENARIOS = ROOT / "scenarios"
+PAPER_RUN_DURATION = 150.0  # simulated s of tests/conftest.py's paper_run: settled by 120 s
 
 
 def start_mission(tmp: Path, scenario: dict | Path, extra: list[str] | None = None,
@@ -75,3 +78,31 @@ def run_mission(tmp: Path, scenario: dict | Path, timeout: float = 600.0,
     """Run a scenario end to end; return (run dir, resolved scenario, tracks from the tlog)."""
     proc, out = start_mission(tmp, scenario, extra)
     return finish_mission(proc, out, timeout)
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """A finished ``mission.py scenarios/paper-fig3.4.yaml --json`` run."""
+
+    out: Path  # the run folder
+    scenario: Scenario  # as resolved (out/scenario.yaml)
+    tracks: dict[int, Track]  # from the tlog
+    printed: dict  # the JSON summary mission.py printed on stdout (nothing else is there)
+    stderr: str  # its progress lines and text summary (not a TTY, not --quiet)
+
+
+def run_paper(tmp: Path, duration: float) -> PaperRun:
+    """Run the paper's scenario for ``duration`` simulated s with the whole report (plots,
+    --json, progress lines): what tests/conftest.py's ``paper_run`` shares."""
+    out = tmp / "run"
+    cmd = [sys.executable, str(ROOT / "gcs_tools" / "mission.py"),
+           str(SCENARIOS / "paper-fig3.4.yaml"), "--out", str(out), "--ports", "auto",
+           "--duration", f"{duration:g}", "--json"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    if res.returncode != 0:
+        raise AssertionError(f"mission.py exited {res.returncode}\nstdout:\n{res.stdout}\n"
+                             f"stderr:\n{res.stderr}\n{_logs(out)}")
+    sc = load_scenario(out / "scenario.yaml")
+    return PaperRun(out, sc, load_tracks(str(out / "telemetry.tlog"), sc),
+                    json.loads(res.stdout), res.stderr)

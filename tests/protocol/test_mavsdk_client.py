@@ -169,11 +169,14 @@ def _fleet_addresses(lines: queue.Queue, timeout: float = 60.0) -> dict[int, int
     pytest.fail(f"gcs_tools.fleet printed no addresses in {timeout} s ({ports})")
 
 
-def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Path) -> None:
+@pytest.mark.xdist_group("paper_run")
+def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Path,
+                                                                   paper_run) -> None:
     """The paper's three vehicles from ``python -m gcs_tools.fleet SCENARIO --ports auto``
     (parameters preset from the scenario), missions uploaded, armed and started by one MAVSDK
     script; the telemetry recorded beside it. It converges as the mission runner's run of the
-    same scenario does, to the same figures."""
+    same scenario does (``paper_run``, tests/conftest.py: 150 s, compared up to 100 s), to the
+    same figures."""
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.mission_raw import MissionRaw
 
@@ -181,7 +184,7 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
     from gcs_tools.client import VehicleLink
     from gcs_tools.tlog import TlogWriter
     from scenario.loader import load_scenario
-    from tests.helpers.e2e import SCENARIOS, run_mission
+    from tests.helpers.e2e import SCENARIOS
 
     duration, settled = 100.0, 70.0  # the paper run: |e| < 1 m after 47.4 s, formation 20.9 s
     scenario = SCENARIOS / "paper-fig3.4.yaml"
@@ -225,8 +228,7 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
             fleet.send_signal(signal.SIGINT)
             fleet.wait(timeout=30)
     mavsdk_tracks = load_tracks(str(tlog_path), sc)
-    out, _, runner_tracks = run_mission(tmp_path / "runner", scenario,
-                                        extra=["--duration", f"{duration:g}"])
+    runner_tracks = paper_run.tracks
     for name, tracks in (("MAVSDK", mavsdk_tracks), ("mission.py", runner_tracks)):
         worst = {}
         for v in sc.vehicles:

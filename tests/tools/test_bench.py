@@ -133,12 +133,14 @@ def test_phase_timers_report_every_process_kind(capsys):
 
 
 def test_bench_prints_and_writes_the_paper_cases(tmp_path):
-    """python -m bench --quick on the paper case with and without pinning: one JSON object on
-    stdout and in --out, the machine named, each case's figures and the pinning ratio."""
+    """python -m bench --quick on the paper case with and without pinning (15 s each: the
+    figures, not the timing, are under test): one JSON object on stdout and in --out, the
+    machine named, each case's figures and the pinning ratio."""
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "bench", "--quick", "--cases", "paper,paper-nopin", "--out",
-         str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+        [sys.executable, "-m", "bench", "--quick", "--paper-duration", "15", "--cases",
+         "paper,paper-nopin", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+        timeout=300)
     assert proc.returncode == 0, proc.stderr
     printed = json.loads(proc.stdout)
     assert printed == json.loads(out.read_text())
@@ -146,9 +148,27 @@ def test_bench_prints_and_writes_the_paper_cases(tmp_path):
     for case in ("paper", "paper-nopin"):
         res = printed["cases"][case]
         assert res["failed"] == 0, res
-        assert res["sim_s"] == 60.0 and res["realtime_factor"] > 1.0
+        assert res["sim_s"] == 15.0 and res["realtime_factor"] > 1.0
         assert res["cycle_median_us"] > 0 and res["rss_mb"]["autopilot"] > 0
     assert printed["cases"]["paper-nopin"]["variant"]["args"] == ["--no-pin"]
     assert printed["pinned_speedup"] == pytest.approx(
         printed["cases"]["paper-nopin"]["wall_s"] / printed["cases"]["paper"]["wall_s"],
         abs=0.01)
+
+
+@pytest.mark.parametrize("value", ["0", "-5", "nan", "inf"])
+def test_bad_paper_duration_is_refused(value, capsys):
+    from bench.__main__ import parse_args
+
+    with pytest.raises(SystemExit) as exc:
+        parse_args(["--paper-duration", value])
+    assert exc.value.code == 2
+    assert "--paper-duration must be a number of seconds > 0" in capsys.readouterr().err
+
+
+def test_paper_duration_defaults():
+    from bench.__main__ import parse_args
+
+    assert parse_args([]).paper_duration is None  # the scenario's own 300 s
+    assert parse_args(["--quick"]).paper_duration == 60.0
+    assert parse_args(["--quick", "--paper-duration", "15"]).paper_duration == 15.0
