@@ -5,9 +5,11 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SCENARIO ?= scenarios/paper-fig3.4.yaml
 OUT ?= runs/demo
-# make test: the suite on both cores (pytest-xdist; loadgroup keeps the tests sharing a run on one
-# worker, tests/conftest.py); PYTEST_ARGS= (empty) runs it in one process.
-PYTEST_ARGS ?= -n 2 --dist loadgroup
+# make test: the suite in three pytest-xdist workers. Many end-to-end tests wait on wall time
+# (paced runs, timeouts under test), so three keep two cores busier than two do (quiet 2-CPU
+# machine: 430 s against 515 s). loadgroup keeps the tests sharing a run on one worker
+# (tests/conftest.py). PYTEST_ARGS= (empty) runs the suite in one process.
+PYTEST_ARGS ?= -n 3 --dist loadgroup
 
 .PHONY: setup demo test lint bench clean
 
