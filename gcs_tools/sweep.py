@@ -295,7 +295,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--plot", default="formation_error_m", choices=FIGURES,
                     help="figure of the heatmap (two keys swept), besides the band plots")
     ap.add_argument("--no-report", action="store_true",
-                    help="pass --no-report to mission.py (no per-run plots: faster)")
+                    help="pass --no-report to mission.py: no telemetry.csv, summary.json or "
+                    "plots per run (faster; the runs' loss_ratio and real_time_factor, which "
+                    "come from summary.json, stay empty)")
     args = ap.parse_args(argv)
     try:
         args.sets = [parse_set(s) for s in args.set]
