@@ -103,6 +103,13 @@ def _sender(key_expr: object) -> int:
     return int(str(key_expr).split("/")[2])
 
 
+def _reply(query: zenoh.Query, key: str, payload: bytes) -> None:
+    try:
+        query.reply(key, payload)
+    except zenoh.ZError:
+        pass  # the querier went away
+
+
 def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
                    router: str | None = None) -> zenoh.Config:
     """The Zenoh configuration described in the module docstring."""
@@ -241,19 +248,12 @@ class FormationBus:
         return on_liveliness
 
     def _on_gamma_query(self, query: zenoh.Query) -> None:
-        try:
-            query.reply(gamma_key(self.fleet, self.sysid), self._gamma_payload)
-        except zenoh.ZError:
-            pass  # the querier went away
+        _reply(query, gamma_key(self.fleet, self.sysid), self._gamma_payload)
 
     def _on_plan_query(self, query: zenoh.Query) -> None:
         payload = self._plan_payload
-        if payload is None:
-            return  # no mission: nothing to compare
-        try:
-            query.reply(plan_key(self.fleet, self.sysid), payload)
-        except zenoh.ZError:
-            pass
+        if payload is not None:  # no mission: nothing to compare
+            _reply(query, plan_key(self.fleet, self.sysid), payload)
 
     # -- control-loop side -----------------------------------------------------------------
     def publish_gamma(self, row: dict[int, float]) -> None:

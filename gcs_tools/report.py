@@ -295,7 +295,7 @@ def write_report(out_dir: Path, sc: Scenario, tlog: Path | None = None,
     summary = summarize(run, sc, status, runner)
     write_csv(run, out_dir / "telemetry.csv")
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    if plots:
+    if plots:  # after summary.json is written: a plotting failure must not lose it
         from gcs_tools.plots import plot_run  # matplotlib (a second of start-up) only then
 
         summary_plots = plot_run(run, sc, out_dir)

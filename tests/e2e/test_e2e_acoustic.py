@@ -3,9 +3,8 @@ Zenoh, three vehicles holding an equilateral triangle of side D (start in format
 link keeps its range). TDMA: the measured delivery ratio of every receiver matches 1 - PER(D)
 within binomial error, and no frame collides or meets a transmitting modem. ALOHA: the measured
 half-duplex and collision rates match the rates derived in comms.acoustic.mac on the control
-grid, and the SNR losses the PER of the frames left. The loop runs at RATE = 50 Hz: the channel,
-not the control rate, is under test, and a control step costs about the same CPU whatever its
-length (the derivation takes the grid's step, 1 / RATE)."""
+grid, and the SNR losses the PER of the frames left. The loop runs at tests.helpers.e2e.LEAN_RATE
+(50 Hz: the channel is under test, not the rate), and the derivation takes that grid's step."""
 
 from __future__ import annotations
 
@@ -15,11 +14,10 @@ import math
 from comms.acoustic.mac import aloha_loss_rates
 from comms.acoustic.physics import LinkBudget, airtime_s
 from comms.config import parse_comms
-from tests.helpers.e2e import run_mission
+from tests.helpers.e2e import LEAN_RATE, run_mission
 
 D = 1400.0  # m, PER 0.56 at SL 130 dB (AWGN)
 SIGMAS = 4.0
-RATE = 50.0  # Hz, the control grid (module docstring)
 
 
 def triangle_scenario(mac: str, period: float, duration: float) -> dict:
@@ -28,7 +26,7 @@ def triangle_scenario(mac: str, period: float, duration: float) -> dict:
     return {
         "name": f"acoustic-e2e-{mac}",
         "duration": duration,
-        "control_rate": RATE,
+        "control_rate": LEAN_RATE,
         "path": [[0.0, 0.0, 50.0], [3000.0, 0.0, 50.0]],
         "speed": 2.0,
         "formation": {"links": [[1, 2, 4.0], [1, 3, 4.0], [2, 3, 4.0]]},
@@ -76,7 +74,7 @@ def test_aloha_collisions_match_the_derived_rate(tmp_path):
     acoustic = cfg.loss.acoustic
     per = LinkBudget.at(acoustic, D).per
     delay = D / acoustic.sound_speed_m_s
-    p_hd, p_col = aloha_loss_rates(airtime_s(acoustic), 1.0, 3, step=1.0 / RATE, delay=delay)
+    p_hd, p_col = aloha_loss_rates(airtime_s(acoustic), 1.0, 3, step=1.0 / LEAN_RATE, delay=delay)
     out, _, _ = run_mission(tmp_path, sc)
     m = measured(out)
     n = m["rx"] + m["lost"]

@@ -13,7 +13,7 @@ import pytest
 from pymavlink import mavutil
 
 from geometry.path import Path
-from tests.helpers.e2e import run_mission
+from tests.helpers.e2e import LEAN_RATE, run_mission
 
 pytestmark = pytest.mark.e2e
 
@@ -61,7 +61,7 @@ def test_other_scenario_several_lines_four_vehicles(tmp_path):
     scenario = {
         "name": "zigzag",
         "duration": 290,
-        "control_rate": 50.0,  # the corners, not the rate, are under test: half the CPU
+        "control_rate": LEAN_RATE,  # the corners, not the rate, are under test
         "path": [[0.0, 0.0, 20.0], [-141.4, -141.4, 20.0], [-141.4, -261.4, 25.0],
                  [-141.4, -1500.0, 25.0]],
         "speed": 1.8,

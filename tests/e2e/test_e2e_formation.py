@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from gcs_tools.analysis import along_speed, formation_error, formation_speed
-from tests.helpers.e2e import SCENARIOS, autopilot_pid, finish_mission, run_mission, start_mission
+from tests.helpers.e2e import (
+    LEAN_RATE,
+    SCENARIOS,
+    autopilot_pid,
+    finish_mission,
+    run_mission,
+    start_mission,
+)
 
 pytestmark = pytest.mark.e2e
 
@@ -74,15 +81,13 @@ def _scenario(name: str, n: int, links, comms: dict, duration: float = 130.0) ->
     """Vehicles 12 m apart abreast (10 m steps along), 20-35 m off their lines at 0.5 m/s:
     in the in-process loop every such run has |e| < 1 m and the along-track spread
     < 0.5 m for good within 50 s, so ``duration`` leaves a settled last minute to check.
-    The loop runs at 50 Hz, half the scenarios' default: these tests are about the graph,
-    the link and the losses, which do not depend on the control rate, and each control step
-    of the SITL costs about the same CPU whatever its length (test_paper_formation_fig_3_4
-    and the cross-track tests keep 100 Hz)."""
+    The loop runs at LEAN_RATE (tests.helpers.e2e, 50 Hz): these tests are about the graph,
+    the link and the losses, not the control rate."""
     starts = [(20.0, 20.0), (-25.0, -25.0), (20.0, 20.0), (-15.0, 10.0), (10.0, -15.0)]
     return {
         "name": name,
         "duration": duration,
-        "control_rate": 50.0,
+        "control_rate": LEAN_RATE,
         "path": [[0.0, 0.0, 40.0], [0.0, 3000.0, 40.0]],  # due east
         "speed": 2.0,
         "formation": {"links": links},

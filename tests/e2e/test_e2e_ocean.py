@@ -1,8 +1,7 @@
 """End to end (issue 14): integral LOS in a cross current, and a formation turning a corner on
 turn arcs, with the real plant, autopilot and mission.py processes. Every figure comes from the
 run's tlog and scenario (summary.json, gcs_tools.analysis / gcs_tools.shape). Both loops run at
-RATE = 50 Hz, half the default: the current and the corner, not the control rate, are under
-test, and a control step costs about the same CPU whatever its length."""
+tests.helpers.e2e.LEAN_RATE (50 Hz): the current and the corner are under test, not the rate."""
 
 from __future__ import annotations
 
@@ -11,10 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from tests.helpers.e2e import run_mission
+from tests.helpers.e2e import LEAN_RATE, run_mission
 
 pytestmark = pytest.mark.e2e
-RATE = 50.0  # Hz (module docstring)
 
 ABREAST = [  # three vehicles abreast at +-12 m, starting on their lines
     {"id": 1, "offset": [0.0, -12.0, 0.0], "start": {"u": 1.5}},
@@ -29,7 +27,7 @@ def test_ilos_holds_the_lines_in_a_cross_current_and_learns_it(tmp_path):
     scenario = {
         "name": "ilos-cross-current",
         "duration": 160,
-        "control_rate": RATE,
+        "control_rate": LEAN_RATE,
         "path": [[0.0, 0.0, 30.0], [2000.0, 0.0, 30.0]],
         "speed": 1.5,
         "formation": {"a": 0.5},
@@ -60,7 +58,7 @@ def test_formation_turns_a_corner_as_one_body(tmp_path):
     scenario = {
         "name": "turn-e2e",
         "duration": 260,
-        "control_rate": RATE,
+        "control_rate": LEAN_RATE,
         "path": [[0.0, 0.0, 30.0], [160.0, 0.0, 30.0], [160.0, 400.0, 30.0]],
         "speed": 1.5,
         "turn_radius": 45.0,

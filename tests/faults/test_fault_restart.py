@@ -22,7 +22,13 @@ import numpy as np
 import pytest
 
 from gcs_tools.analysis import along_speed, formation_error
-from tests.helpers.e2e import autopilot_pid, finish_mission, run_mission, start_mission
+from tests.helpers.e2e import (
+    LEAN_RATE,
+    autopilot_pid,
+    finish_mission,
+    run_mission,
+    start_mission,
+)
 from tests.helpers.faults import tlog_messages, wait_for
 
 pytestmark = pytest.mark.e2e
@@ -59,7 +65,7 @@ def _window(ts: np.ndarray, values: np.ndarray, t0: float, t1: float = np.inf) -
 def test_hung_then_killed_autopilot_restarts_and_the_formation_reforms(tmp_path):
     sc_dict = {
         "name": "restart", "duration": 400.0, "path": PATH, "speed": U_D,
-        "control_rate": 50.0,  # the fault, not the rate, is under test: half the CPU
+        "control_rate": LEAN_RATE,  # the fault, not the rate, is under test
         "formation": {"links": [[1, 2, 4.0]]},
         "vehicles": [{"id": 1, "offset": [0, -8, 0], "start": {"cross_track": [2, 0], "u": 2}},
                      {"id": 2, "offset": [0, 8, 0], "start": {"cross_track": [-2, 0], "u": 2}}],
@@ -128,7 +134,7 @@ def test_comms_blackout_keeps_lines_at_u_d_and_the_formation_reforms(tmp_path):
     t0, t1 = 5.0, 65.0
     sc_dict = {
         "name": "blackout", "duration": 130.0, "path": PATH, "speed": U_D,
-        "control_rate": 50.0,
+        "control_rate": LEAN_RATE,
         "formation": {"links": [[1, 2, 4.0]]},
         "vehicles": [{"id": 1, "offset": [0, -8, 0], "start": {"along": 30.0, "u": 2.0}},
                      {"id": 2, "offset": [0, 8, 0], "start": {"u": 2.0}}],

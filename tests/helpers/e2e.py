@@ -21,15 +21,20 @@ from scenario.model import Scenario
 from tests.helpers import ROOT
 
 SCENARIOS = ROOT / "scenarios"
+LEAN_RATE = 50.0
+"""Hz: the control rate of the end-to-end runs whose subject is not the rate (a fault, the
+link, the graph, a corner, a current): half the scenarios' default, and half the CPU, as a
+control step of the SITL costs about the same whatever its length. The paper's scenario and
+the single-vehicle cross-track tests keep 100 Hz."""
 PAPER_RUN_DURATION = 150.0  # simulated s of tests/conftest.py's paper_run: settled by 120 s
 
 
 def start_mission(tmp: Path, scenario: dict | Path, extra: list[str] | None = None,
-                  plots: bool = False) -> tuple[subprocess.Popen, Path]:
+                  plots: bool = False, quiet: bool = True) -> tuple[subprocess.Popen, Path]:
     """Start mission.py on a scenario (a dict is written to a file first); (process, run dir).
     Without ``plots`` the run's report has no PNGs (``--no-plots``: matplotlib's start-up and
     drawing are a second or two of CPU per run, and only tests/e2e/test_run_outputs.py and
-    the stand-in runs look at plots)."""
+    the stand-in runs look at plots); without ``quiet`` it prints its progress lines."""
     if isinstance(scenario, dict):
         src = tmp / "scenario.yaml"
         src.write_text(yaml.safe_dump(scenario))
@@ -37,7 +42,8 @@ def start_mission(tmp: Path, scenario: dict | Path, extra: list[str] | None = No
         src = scenario
     out = tmp / "run"
     cmd = [sys.executable, str(ROOT / "gcs_tools" / "mission.py"), str(src), "--out", str(out),
-           "--ports", "auto", "--quiet", *(() if plots else ("--no-plots",)), *(extra or [])]
+           "--ports", "auto", *(("--quiet",) if quiet else ()),
+           *(() if plots else ("--no-plots",)), *(extra or [])]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     return proc, out
@@ -60,6 +66,19 @@ def autopilot_pid(proc: subprocess.Popen, sysid: int, scenario_name: str) -> int
 def finish_mission(proc: subprocess.Popen, out: Path, timeout: float = 600.0
                    ) -> tuple[Path, Scenario, dict[int, Track]]:
     """Wait for mission.py; on failure raise with its output and every process log."""
+    wait_mission(proc, out, timeout)
+    return (out, *read_run(out))
+
+
+def read_run(out: Path) -> tuple[Scenario, dict[int, Track]]:
+    """(resolved scenario, tracks from the tlog) of the run folder ``out``."""
+    sc = load_scenario(out / "scenario.yaml")
+    return sc, load_tracks(str(out / "telemetry.tlog"), sc)
+
+
+def wait_mission(proc: subprocess.Popen, out: Path, timeout: float = 600.0) -> tuple[str, str]:
+    """Wait for mission.py: its (stdout, stderr); on failure raise with them and every
+    process log."""
     try:
         stdout, stderr = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -69,8 +88,7 @@ def finish_mission(proc: subprocess.Popen, out: Path, timeout: float = 600.0
     if proc.returncode != 0:
         raise AssertionError(f"mission.py exited {proc.returncode}\nstdout:\n{stdout}\n"
                              f"stderr:\n{stderr}\n{_logs(out)}")
-    sc = load_scenario(out / "scenario.yaml")
-    return out, sc, load_tracks(str(out / "telemetry.tlog"), sc)
+    return stdout, stderr
 
 
 def run_mission(tmp: Path, scenario: dict | Path, timeout: float = 600.0,
@@ -94,15 +112,7 @@ class PaperRun:
 def run_paper(tmp: Path, duration: float) -> PaperRun:
     """Run the paper's scenario for ``duration`` simulated s with the whole report (plots,
     --json, progress lines): what tests/conftest.py's ``paper_run`` shares."""
-    out = tmp / "run"
-    cmd = [sys.executable, str(ROOT / "gcs_tools" / "mission.py"),
-           str(SCENARIOS / "paper-fig3.4.yaml"), "--out", str(out), "--ports", "auto",
-           "--duration", f"{duration:g}", "--json"]
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600,
-                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    if res.returncode != 0:
-        raise AssertionError(f"mission.py exited {res.returncode}\nstdout:\n{res.stdout}\n"
-                             f"stderr:\n{res.stderr}\n{_logs(out)}")
-    sc = load_scenario(out / "scenario.yaml")
-    return PaperRun(out, sc, load_tracks(str(out / "telemetry.tlog"), sc),
-                    json.loads(res.stdout), res.stderr)
+    proc, out = start_mission(tmp, SCENARIOS / "paper-fig3.4.yaml",
+                              ["--duration", f"{duration:g}", "--json"], plots=True, quiet=False)
+    stdout, stderr = wait_mission(proc, out)
+    return PaperRun(out, *read_run(out), json.loads(stdout), stderr)
