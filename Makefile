@@ -27,8 +27,14 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(PY) gcs_tools/mission.py $(SCENARIO) --out $(OUT)
 
+# The project's packages, byte-compiled before the suite: with PYTHONDONTWRITEBYTECODE set (as
+# on many CI images) Python would compile them again in each of the suite's ~300 processes
+# (0.1 s of CPU per autopilot start); compileall writes the .pyc files regardless.
+PACKAGES := geometry laws comms scenario plant_sim autopilot gcs_tools bench tests
+
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
+	@$(PY) -m compileall -q -j 0 $(PACKAGES)
 	@$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing on purpose" >&2; exit 1; fi; \
 	  exit $$rc

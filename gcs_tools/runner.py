@@ -224,8 +224,12 @@ class Run:
             log.warning("%s", details)
 
     def _check_processes(self, procs: ProcessGroup) -> None:
-        """A dead plant ends the run; a dead autopilot too, unless --on-loss continue."""
+        """A dead plant ends the run; a dead autopilot too, unless --on-loss continue. A plant
+        that exited 0 has reached the duration (the normal end, which :meth:`record` takes on
+        its next poll): it may do so between that poll and this check."""
         for proc in procs.unexpected_exits():
+            if proc is self.plant and proc.returncode == 0:
+                continue
             if proc is self.plant or self.options.on_loss == "abort":
                 raise ProcessExited(proc)
             proc.stopping = True  # reported once; the other vehicles go on

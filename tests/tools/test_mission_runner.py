@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from gcs_tools import placement
 from gcs_tools.launch import Launcher
 from gcs_tools.ports import PortAllocator
-from gcs_tools.processes import ProcessGroup
+from gcs_tools.processes import ProcessExited, ProcessGroup
 from gcs_tools.run_options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
 from gcs_tools.runner import Run
 from scenario.loader import load_scenario
@@ -340,3 +340,19 @@ def test_attach_mode_ctrl_c_ends_the_run_with_a_report(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["status"] == "interrupted during record"
     assert summary["vehicles"]["1"]["samples"] > 0
+
+
+def test_plant_that_reached_the_duration_is_the_end_not_a_failure(tmp_path: Path) -> None:
+    """The plant exits 0 at the duration; the record loop may see that exit in its process
+    check, after its own poll of the plant said running (a race a loaded machine hit). That is
+    the normal end; any other exit code of the plant still fails the run."""
+    run = Run(_two_vehicles(), tmp_path / "run", RunOptions(quiet=True))
+    with ProcessGroup(tmp_path) as group:
+        run.plant = group.start("plant", [sys.executable, "-c", "pass"])
+        run.plant.popen.wait(timeout=30)
+        run._check_processes(group)  # no ProcessExited
+        run.plant.stopping = True  # as record() marks it after the run
+        run.plant = group.start("plant-2", [sys.executable, "-c", "raise SystemExit(3)"])
+        run.plant.popen.wait(timeout=30)
+        with pytest.raises(ProcessExited, match="plant-2 exited unexpectedly"):
+            run._check_processes(group)
