@@ -298,6 +298,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                     help="pass --no-report to mission.py: no telemetry.csv, summary.json or "
                     "plots per run (faster; the runs' loss_ratio and real_time_factor, which "
                     "come from summary.json, stay empty)")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="pass --no-plots to mission.py: each run keeps telemetry.csv and "
+                    "summary.json (so every figure of sweep.csv) but draws no PNGs (about 2 s "
+                    "of CPU less per run); the sweep's own plots are still drawn")
     args = ap.parse_args(argv)
     try:
         args.sets = [parse_set(s) for s in args.set]
@@ -412,6 +416,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     mission_args = ["--duration", f"{args.duration:g}"] if args.duration else []
     if args.no_report:
         mission_args.append("--no-report")
+    elif args.no_plots:
+        mission_args.append("--no-plots")
     keys = [k for k, _ in args.sets]
     done = {} if args.rerun else completed(specs, args.out, mission_args, checked.window,
                                            checked.scenarios)

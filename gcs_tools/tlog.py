@@ -36,6 +36,8 @@ from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from comms import mavframe
+
 _STAMP = struct.Struct(">Q")
 SIM_EPOCH = 946_684_800.0  # 2000-01-01T00:00:00Z: "sim" stamps are this + simulated time
 WALL_MARK_PERIOD = 0.01  # wall s between SYSTEM_TIME marks of a "sim" tlog (at most)
@@ -173,7 +175,16 @@ def _frame_length(data: bytes, at: int) -> tuple[int, int] | None:
 
 
 def _decode(mav: mavlink.MAVLink, frame: bytes) -> mavlink.MAVLink_message | None:
-    """The message of a frame, None if its CRC fails or its id is not in the dialect."""
+    """The message of a frame, None if its CRC fails or its id is not in the dialect.
+
+    An unsigned MAVLink 2 frame of the dialect (what the SITL's links send) is decoded by
+    comms.mavframe, into the message pymavlink's decode() builds, for about a quarter of the
+    cost: the run report and the tests read every tlog whole. Anything else (MAVLink 1,
+    signed, a bad CRC) takes pymavlink's decoder, which also judges it."""
+    spans = mavframe.frame_spans(frame)
+    if spans is not None and len(spans) == 1:
+        start, end, msg_id = spans[0]
+        return mavframe.decode_frame(frame, start, end, msg_id)
     try:
         msg = mav.decode(bytearray(frame))
     except mavlink.MAVError:

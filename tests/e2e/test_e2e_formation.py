@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 from gcs_tools.analysis import along_speed, formation_error, formation_speed
 from tests.helpers.e2e import (
@@ -64,10 +65,12 @@ def test_paper_formation_fig_3_4(paper_run):
 
 
 def test_lossy_acoustic_link(tmp_path):
-    """lossy-acoustic.yaml (period 1 s, latency 0.5 s, Bernoulli 30 %): formation speed over
-    the last 60 s within 2 % of u_d and formation error < 0.5 m; about 30 % of packets lost."""
-    out, sc, tracks = run_mission(tmp_path, SCENARIOS / "lossy-acoustic.yaml",
-                                  extra=["--duration", "150"])  # settled after 50 s
+    """lossy-acoustic.yaml (period 1 s, latency 0.5 s, Bernoulli 30 %) at LEAN_RATE (the link,
+    not the rate, is under test): formation speed over the last 60 s within 2 % of u_d and
+    formation error < 0.5 m; about 30 % of packets lost."""
+    data = yaml.safe_load((SCENARIOS / "lossy-acoustic.yaml").read_text())
+    data["control_rate"] = LEAN_RATE
+    out, sc, tracks = run_mission(tmp_path, data, extra=["--duration", "150"])  # settled by 50 s
     end = sc.duration
     assert abs(formation_speed(tracks, end - 60, end) - sc.speed) < 0.02 * sc.speed
     ts, spread = formation_error(tracks)

@@ -29,6 +29,21 @@ the single-vehicle cross-track tests keep 100 Hz."""
 PAPER_RUN_DURATION = 150.0  # simulated s of tests/conftest.py's paper_run: settled by 120 s
 
 
+def lean_pair(tmp: Path) -> Path:
+    """The paper's scenario cut to vehicles 1 and 2 (one link) at LEAN_RATE, written into
+    ``tmp``: for the tests of tools that run missions (sweeps, clusters) whose subject is not
+    the formation. Such a run costs one autopilot process less and a third of the control
+    steps of the paper's; its link still carries samples, so swept losses show."""
+    data = yaml.safe_load((SCENARIOS / "paper-fig3.4.yaml").read_text())
+    data["name"] = "lean-pair"
+    data["control_rate"] = LEAN_RATE
+    data["vehicles"] = data["vehicles"][:2]
+    data["formation"]["links"] = [[1, 2, 4.0]]
+    path = tmp / "lean-pair.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def start_mission(tmp: Path, scenario: dict | Path, extra: list[str] | None = None,
                   plots: bool = False, quiet: bool = True) -> tuple[subprocess.Popen, Path]:
     """Start mission.py on a scenario (a dict is written to a file first); (process, run dir).

@@ -329,10 +329,13 @@ def mission_log_ports(log_text: str, sysid: int) -> tuple[int, int, int]:
 
 
 def tlog_messages(path: Path, types: set[str]) -> Iterator[Any]:
-    from pymavlink import mavutil
+    """The messages of these types (names) in a tlog, in file order (a growing one too: a
+    truncated last record ends it). gcs_tools.tlog.read_tlog decodes only those, some ten
+    times faster than mavutil, which matters to the tests that poll a run's tlog."""
+    from gcs_tools.tlog import read_tlog
 
-    m = mavutil.mavlink_connection(str(path))
-    while (msg := m.recv_match(type=list(types))) is not None:
+    ids = {getattr(mavlink2, f"MAVLINK_MSG_ID_{name}") for name in types}
+    for _, msg in read_tlog(path, ids):
         yield msg
 
 

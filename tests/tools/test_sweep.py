@@ -19,6 +19,7 @@ from gcs_tools import sweep, sweep_stats, sweep_task
 from gcs_tools.sweep_cluster import Progress
 from scenario.loader import parse_scenario
 from tests.helpers import ROOT
+from tests.helpers.e2e import lean_pair
 
 PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"
 
@@ -244,13 +245,14 @@ def test_progress_plain_lines_off_a_terminal():
 
 @pytest.mark.e2e
 def test_two_tiny_runs_in_parallel_then_resumed(tmp_path):
-    """Two 6 s runs of the paper scenario at once (loss 0 and 0.5): one CSV row each, the
-    loss shows in the figures, the plot is written, and no run pinned its processes. The
-    same command again runs nothing; with one run's folder incomplete, runs only that one."""
+    """Two 6 s runs of a two-vehicle cut of the paper scenario at once (loss 0 and 0.5,
+    --no-plots): one CSV row each, the loss shows in the figures, the sweep's plot is written,
+    the runs drew none, and no run pinned its processes. The same command again runs nothing;
+    with one run's folder incomplete, runs only that one."""
     out = tmp_path / "sweep"
-    argv = [sys.executable, "-m", "gcs_tools.sweep", str(PAPER),
+    argv = [sys.executable, "-m", "gcs_tools.sweep", str(lean_pair(tmp_path)),
             "--set", "comms.loss.p=0,0.5", "--jobs", "2", "--duration", "6", "--window", "3",
-            "--plot", "loss_ratio", "--out", str(out)]
+            "--plot", "loss_ratio", "--no-plots", "--out", str(out)]
     proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rows = list(csv.DictReader(open(out / "sweep.csv")))
@@ -260,6 +262,8 @@ def test_two_tiny_runs_in_parallel_then_resumed(tmp_path):
         assert float(r["final_cross_track_m"]) > 0.0  # the vehicles start 20-35 m off
         assert float(r["formation_speed_m_s"]) > 0.0
         assert (out / "runs" / r["run"] / "telemetry.tlog").stat().st_size > 0
+        assert (out / "runs" / r["run"] / "telemetry.csv").stat().st_size > 0
+        assert not list((out / "runs" / r["run"]).glob("*.png"))  # --no-plots reached it
         # Parallel runs are not pinned to CPUs (each would pin its plant to the same one).
         assert "pinned to CPU" not in (out / "runs" / r["run"] / "mission.log").read_text()
     if rows[0]["loss_ratio"]:  # summary.json figures (gcs_tools.report), when written

@@ -18,12 +18,11 @@ import psutil
 import pytest
 
 from gcs_tools.ports import PortAllocator
-from tests.helpers import ROOT
+from tests.helpers.e2e import lean_pair
 
 DASK = [sys.executable, "-m", "dask"]  # the `dask` command of this Python
-SCENARIO = ROOT / "scenarios" / "paper-fig3.4.yaml"
-RUN_FILES = ("telemetry.tlog", "telemetry.csv", "summary.json", "plot_overview.png",
-             "mission.log", "plant.log", "autopilot-1.log", "scenario.yaml", "sweep-row.json")
+RUN_FILES = ("telemetry.tlog", "telemetry.csv", "summary.json", "mission.log", "plant.log",
+             "autopilot-1.log", "autopilot-2.log", "scenario.yaml", "sweep-row.json")
 
 
 class Cluster:
@@ -95,7 +94,9 @@ def cluster(tmp: Path, workers: int = 2) -> Iterator[Cluster]:
 
 
 def _sweep(out: Path, *extra: str, latencies: str = "0,0.2") -> list[str]:
-    return [sys.executable, "-m", "gcs_tools.sweep", str(SCENARIO), "--set",
+    """A sweep of 10 s runs of tests.helpers.e2e.lean_pair (two vehicles: a mission, a plant
+    and two autopilots per run) over loss and latency."""
+    return [sys.executable, "-m", "gcs_tools.sweep", str(lean_pair(out.parent)), "--set",
             "comms.loss.p=0,0.5", "--set", f"comms.latency={latencies}", "--duration", "10",
             "--out", str(out), *extra]
 
@@ -123,7 +124,7 @@ def test_two_worker_cluster_runs_a_2x2_sweep(tmp_path):
     """Every run folder comes back from the workers into --out; sweep.csv names both."""
     out = tmp_path / "out"
     with cluster(tmp_path / "cluster") as c:
-        proc = subprocess.run(_sweep(out, "--cluster", c.address), cwd=tmp_path,
+        proc = subprocess.run(_sweep(out, "--cluster", c.address, "--no-plots"), cwd=tmp_path,
                               capture_output=True, text=True, timeout=900)
         assert proc.returncode == 0, proc.stdout + proc.stderr + c.logs()
         addresses = set(c.worker_addresses().values())
@@ -165,12 +166,12 @@ def test_killed_worker_run_is_retried_on_the_other(tmp_path):
         try:
             deadline = time.monotonic() + 300
             doomed: list[psutil.Process] = []
-            while len(doomed) < 5 and time.monotonic() < deadline:  # mid-run: mission.py,
-                time.sleep(0.2)  # its plant and its 3 autopilots are up
+            while len(doomed) < 4 and time.monotonic() < deadline:  # mid-run: mission.py,
+                time.sleep(0.2)  # its plant and its 2 autopilots are up
                 doomed = _mission_descendants(victim.pid)[:1]
                 with contextlib.suppress(psutil.Error, IndexError):
                     doomed += doomed[0].children(recursive=True)
-            assert len(doomed) >= 5, "no run started on the first worker"
+            assert len(doomed) >= 4, "no run started on the first worker"
             os.killpg(victim.pid, signal.SIGKILL)
             stdout, _ = sweep.communicate(timeout=900)
         finally:
@@ -199,17 +200,17 @@ def test_sigterm_stops_the_runs_and_writes_not_run_rows(tmp_path):
     started is left, and sweep.csv has every row, the interrupted ones marked stopped and
     the one not started not run."""
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "gcs_tools.sweep", str(SCENARIO), "--set",
+    argv = [sys.executable, "-m", "gcs_tools.sweep", str(lean_pair(tmp_path)), "--set",
             "comms.loss.p=0,0.1,0.2", "--jobs", "2", "--no-report", "--out", str(out)]
     sweep = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 180
         descendants: list[psutil.Process] = []
-        while len(descendants) < 10 and time.monotonic() < deadline:
-            time.sleep(0.2)  # two missions, each with a plant and 3 autopilots
+        while len(descendants) < 8 and time.monotonic() < deadline:
+            time.sleep(0.2)  # two missions, each with a plant and 2 autopilots
             descendants = psutil.Process(sweep.pid).children(recursive=True)
-        assert len(descendants) == 10, descendants
+        assert len(descendants) == 8, descendants
         assert len(_mission_descendants(sweep.pid)) == 2
         sweep.send_signal(signal.SIGTERM)
         stdout, _ = sweep.communicate(timeout=120)
