@@ -9,6 +9,7 @@ import signal
 import sys
 
 from comms.config import ConfigError
+from plant_sim.jit_startup import skip_blas_probe
 from plant_sim.server import HOLD_TIMEOUT, HoldTimeout, PlantServer
 from plant_sim.world import World
 from scenario.loader import load_scenario
@@ -68,6 +69,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    skip_blas_probe()  # before the first kernel call: ~0.3 s CPU less (plant_sim.jit_startup)
     logging.basicConfig(level=args.log_level, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("plant")
