@@ -14,6 +14,11 @@ it (the formation, the run folder and report, the MAVSDK comparison): the same r
 asks, as runs are functions of their scenario and seed. Its users carry
 ``@pytest.mark.xdist_group("paper_run")`` so that ``--dist loadgroup`` (make test) sends them
 to one worker and the run happens once; without it, each worker runs it once.
+
+Likewise a test that uses a module-scoped fixture (a vehicle or a fleet started once for its
+module) joins the xdist group of its module, unless it has a group already: otherwise
+``--dist loadgroup`` spreads the module's tests over the workers and each starts the fixture's
+processes again.
 """
 
 from __future__ import annotations
@@ -29,10 +34,19 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 E2E_TIMEOUT = 600.0
 
 
+def _uses_a_module_fixture(item: pytest.Item) -> bool:
+    info = getattr(item, "_fixtureinfo", None)  # pytest's own record of the test's fixtures
+    if info is None:
+        return False
+    return any(defs and defs[-1].scope == "module" for defs in info.name2fixturedefs.values())
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if item.get_closest_marker("e2e") and item.get_closest_marker("timeout") is None:
             item.add_marker(pytest.mark.timeout(E2E_TIMEOUT))
+        if item.get_closest_marker("xdist_group") is None and _uses_a_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
     items.sort(key=lambda item: item.get_closest_marker("e2e") is None)  # stable: e2e first
 
 

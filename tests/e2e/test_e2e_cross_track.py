@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from geometry.path import Path
 from tests.helpers.e2e import LEAN_RATE, run_mission
+from tests.helpers.faults import tlog_messages
 
 pytestmark = pytest.mark.e2e
 
@@ -21,8 +21,7 @@ pytestmark = pytest.mark.e2e
 def _attitudes(tlog: str, sysid: int) -> np.ndarray:
     """(t, roll, pitch, yaw) of one vehicle from ATTITUDE."""
     rows = {}
-    m = mavutil.mavlink_connection(tlog)
-    while (msg := m.recv_match(type="ATTITUDE")) is not None:
+    for msg in tlog_messages(tlog, {"ATTITUDE"}):
         if msg.get_srcSystem() == sysid:
             rows[msg.time_boot_ms * 1e-3] = (msg.roll, msg.pitch, msg.yaw)
     return np.array([(t, *rows[t]) for t in sorted(rows)])

@@ -20,6 +20,7 @@ from tests.helpers.e2e import (
     run_mission,
     start_mission,
 )
+from tests.helpers.faults import tlog_messages
 
 pytestmark = pytest.mark.e2e
 
@@ -32,11 +33,8 @@ def _window(ts: np.ndarray, values: np.ndarray, t0: float) -> np.ndarray:
 
 def _link_totals(out) -> dict[str, float]:
     """Sum of the last lnk_* NAMED_VALUE_FLOAT of every vehicle (from the tlog)."""
-    from pymavlink import mavutil
-
     last: dict[tuple[int, str], float] = {}
-    m = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
-    while (msg := m.recv_match(type="NAMED_VALUE_FLOAT")) is not None:
+    for msg in tlog_messages(out / "telemetry.tlog", {"NAMED_VALUE_FLOAT"}):
         if msg.name.startswith("lnk_"):
             last[(msg.get_srcSystem(), msg.name)] = msg.value
     totals: dict[str, float] = {}
