@@ -4,7 +4,8 @@ Unit level: the hand-over step of every neighbour sample does not depend on when
 brings it (comms.arrivals, comms.channel), and a silent neighbour costs a bounded wait.
 End to end: two runs of one scenario, one at full speed and pinned, one paced (--max-speed 4)
 and unpinned, give identical telemetry.csv (every column but the wall-clock ones), for the paper's
-perfect link and for a bursty lossy link with range-dependent latency.
+perfect link (the full-speed run is the suite's shared paper run, tests/conftest.py) and for a
+bursty lossy link with range-dependent latency.
 """
 
 from __future__ import annotations
@@ -183,41 +184,65 @@ BURSTY = {"period": 0.5, "latency": "range", "airtime": 0.05,
                    "loss_bad": 0.8}, "seed": 3}
 
 
-def _scenario(tmp: Path, comms: dict | None) -> Path:
+PACED_DURATION = 20.0  # simulated s of the paced runs
+
+
+def _scenario(tmp: Path, comms: dict) -> Path:
     data = yaml.safe_load((SCENARIOS / "paper-fig3.4.yaml").read_text())
-    if comms is not None:
-        data["name"] = "bursty-range"
-        data["comms"] = comms
+    data["name"] = "bursty-range"
+    data["comms"] = comms
     path = tmp / f"{data['name']}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
 
 
-def _without_wall_columns(path: Path) -> list[dict[str, str]]:
-    """The rows of a telemetry.csv without the wall-clock columns (their names contain 'wall')."""
+def _without_wall_columns(path: Path, t_max: float) -> list[dict[str, str]]:
+    """The rows of a telemetry.csv up to simulated time ``t_max``, without the wall-clock
+    columns (their names contain 'wall')."""
     with open(path) as f:
         rows = list(csv.DictReader(f))
     assert rows and "wall_s" in rows[0]  # the wall clock is there, and only it may differ
-    return [{k: v for k, v in r.items() if "wall" not in k} for r in rows]
+    return [{k: v for k, v in r.items() if "wall" not in k} for r in rows
+            if float(r["t_s"]) <= t_max]
 
 
-@pytest.mark.e2e
-@pytest.mark.timeout(400)
-@pytest.mark.parametrize("comms", [None, BURSTY], ids=["paper", "bursty-range"])
-def test_same_telemetry_at_full_speed_and_paced(tmp_path, comms):
-    scenario = _scenario(tmp_path, comms)
-    fast, *_ = run_mission(tmp_path / "fast", scenario, extra=["--duration", "20"])
-    paced, *_ = run_mission(tmp_path / "paced", scenario,
-                            extra=["--duration", "20", "--max-speed", "4", "--no-pin"])
-    rows = _without_wall_columns(fast / "telemetry.csv")
-    assert len(rows) >= 3 * 190  # 10 Hz, three vehicles, 20 s
-    assert rows == _without_wall_columns(paced / "telemetry.csv")
-    # the link was used, and nothing was handed over late
+def _assert_same_telemetry(fast: Path, paced: Path, lossy: bool) -> None:
+    """The first 19.5 s of the two runs' telemetry.csv are identical (a run's last instants
+    depend on where it ends, so the longer run's are left out), the link carried samples and
+    none was handed over late, and no autopilot said the run may differ."""
+    rows = _without_wall_columns(fast / "telemetry.csv", PACED_DURATION - 0.5)
+    assert len(rows) >= 3 * 190  # 10 Hz, three vehicles, 19.5 s
+    assert rows == _without_wall_columns(paced / "telemetry.csv", PACED_DURATION - 0.5)
     last = {int(r["sysid"]): r for r in rows}
     assert all(float(r["lnk_rx"]) > 0 and float(r["lnk_late"]) == 0 for r in last.values())
-    if comms is not None:
+    if lossy:
         assert sum(float(r["lnk_lost"]) for r in last.values()) > 0
     for run in (fast, paced):
         logs = "".join(p.read_text() for p in run.glob("autopilot-*.log"))
         assert "may differ" not in logs
     assert math.isfinite(float(rows[-1]["u_c_m_s"]))
+
+
+PACED = ["--duration", f"{PACED_DURATION:g}", "--max-speed", "4", "--no-pin"]
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(400)
+@pytest.mark.xdist_group("paper_run")
+def test_paper_run_paced_gives_the_same_telemetry(tmp_path, paper_run):
+    """The paper's scenario: the shared run (tests/conftest.py: full speed, pinned) and a
+    20 s run paced at 4 x real time, unpinned."""
+    paced, *_ = run_mission(tmp_path / "paced", SCENARIOS / "paper-fig3.4.yaml", extra=PACED)
+    _assert_same_telemetry(paper_run.out, paced, lossy=False)
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(400)
+def test_bursty_link_paced_gives_the_same_telemetry(tmp_path):
+    """The paper's scenario over a bursty lossy link with range-dependent latency: a 20 s
+    run at full speed and pinned, and one paced at 4 x real time, unpinned."""
+    scenario = _scenario(tmp_path, BURSTY)
+    fast, *_ = run_mission(tmp_path / "fast", scenario,
+                           extra=["--duration", f"{PACED_DURATION:g}"])
+    paced, *_ = run_mission(tmp_path / "paced", scenario, extra=PACED)
+    _assert_same_telemetry(fast, paced, lossy=True)
