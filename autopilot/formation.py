@@ -51,6 +51,7 @@ from autopilot.neighbours import NeighbourEstimator
 from comms.bus import FormationBus
 from comms.channel import FormationChannel, NeighbourBus
 from comms.config import LinkConfig, parse_comms
+from laws.coordination import commanded_speed_and_rate
 from laws.linkage import Problem, check_linkage
 from scenario.defaults import MAX_VEHICLES
 from scenario.loader import load_fleet
@@ -156,9 +157,10 @@ class Formation:
                 self.notify(f"Neighbour {ev.sender} silent {t - ev.last_sample_t:.1f}s: dropped")
             else:
                 self.notify(f"Neighbour {ev.sender} live")
-        u_c, u_c_dot = self.estimator.command(t, self.u_d, self.a, xi, xi_dot)
+        terms = self.estimator.terms(t, self.u_d)  # once: for (3.51) and the formation error
+        u_c, u_c_dot = commanded_speed_and_rate(self.u_d, self.a, xi, xi_dot, terms)
         err = 0.0
-        for _, xi_hat, _ in self.estimator.terms(t, self.u_d):
+        for _, xi_hat, _ in terms:
             err = max(err, abs(xi - xi_hat))
         self.error = err
         self._outgoing = (t, xi, pos)

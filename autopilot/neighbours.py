@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
-from laws.coordination import commanded_speed, commanded_speed_rate
+from laws.coordination import commanded_speed_and_rate
 
 
 class ReceivedSample(Protocol):
@@ -161,9 +161,7 @@ class NeighbourEstimator:
     def command(self, t: float, u_d: float, a: float, xi_own: float, xi_own_dot: float,
                 u_d_dot: float = 0.0) -> tuple[float, float]:
         """(u_c, continuous u_c_dot) of (3.51) at time t from the live neighbours."""
-        terms = self.terms(t, u_d)
-        return (commanded_speed(u_d, a, xi_own, terms),
-                commanded_speed_rate(a, xi_own, xi_own_dot, terms, u_d_dot))
+        return commanded_speed_and_rate(u_d, a, xi_own, xi_own_dot, self.terms(t, u_d), u_d_dot)
 
     def stats(self) -> dict[str, object]:
         return {"live": list(self.live), "rejected_stale": dict(self.rejected_stale),

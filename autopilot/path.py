@@ -104,57 +104,44 @@ class PathTracker:
         """Path-relative state for NED position ``pos_ned`` and attitude ``R_nb`` (body->NED)."""
         k_old = self._k
         seg, (x_p, y_p, z_p) = select_segment(self.path.segments, k_old, pos_ned)
-        self._k = seg.k
-        reached = tuple(range(k_old + 1, seg.k + 1))
+        k = seg.k
+        self._k = k
+        reached = () if k == k_old else tuple(range(k_old + 1, k + 1))
         dx, dy, dz = self._offset
         x = seg.s_start + x_p
-        # R_pb = R_p^T R_nb: row i is path axis i (in NED) times R_nb.
-        r0, r1, r2 = R_nb
-        rows = []
-        for ax in (seg.x_axis, seg.y_axis, seg.z_axis):
-            a0, a1, a2 = ax
-            rows.append(
-                (
-                    a0 * r0[0] + a1 * r1[0] + a2 * r2[0],
-                    a0 * r0[1] + a1 * r1[1] + a2 * r2[1],
-                    a0 * r0[2] + a1 * r1[2] + a2 * r2[2],
-                )
-            )
-        r_pb: Rot = (rows[0], rows[1], rows[2])
+        r_pb = attitude_in_frame(seg.x_axis, seg.y_axis, seg.z_axis, R_nb)
         phi, theta, psi = rotation_to_euler(r_pb)
-        return PathState(
-            k=seg.k,
-            switched=bool(reached),
-            reached=reached,
-            x_p=x_p,
-            y_p=y_p,
-            z_p=z_p,
-            e_y=y_p - dy,
-            e_z=z_p - dz,
-            x=x,
-            xi=x - dx,
-            phi=phi,
-            theta=theta,
-            psi=psi,
-            R_pb=r_pb,
-        )
+        # Positional, in field order (k, switched, reached, x_p, y_p, z_p, e_y, e_z, x, xi, phi,
+        # theta, psi, R_pb): keyword arguments cost this dataclass ~1.5 us more per call.
+        return PathState(k, bool(reached), reached, x_p, y_p, z_p, y_p - dy, z_p - dz, x, x - dx,
+                         phi, theta, psi, r_pb)
+
+
+def attitude_in_frame(x_axis: Vec3, y_axis: Vec3, z_axis: Vec3,
+                      R_nb: Sequence[Sequence[float]]) -> Rot:
+    """R_pb = R_p^T R_nb (body -> path frame) for the path frame with these axes (in NED): row i
+    is axis i times R_nb. Written out: a loop over the axes costs more than the arithmetic."""
+    r0, r1, r2 = R_nb
+    a0, a1, a2 = x_axis
+    b0, b1, b2 = y_axis
+    c0, c1, c2 = z_axis
+    return (
+        (a0 * r0[0] + a1 * r1[0] + a2 * r2[0],
+         a0 * r0[1] + a1 * r1[1] + a2 * r2[1],
+         a0 * r0[2] + a1 * r1[2] + a2 * r2[2]),
+        (b0 * r0[0] + b1 * r1[0] + b2 * r2[0],
+         b0 * r0[1] + b1 * r1[1] + b2 * r2[1],
+         b0 * r0[2] + b1 * r1[2] + b2 * r2[2]),
+        (c0 * r0[0] + c1 * r1[0] + c2 * r2[0],
+         c0 * r0[1] + c1 * r1[1] + c2 * r2[1],
+         c0 * r0[2] + c1 * r1[2] + c2 * r2[2]),
+    )
 
 
 def path_relative(nav: NavState, ps: PathState) -> PathRelative:
     """The state the laws see (laws.cross_track.PathRelative), from the navigation solution
     and the tracker's output for the same sample."""
-    return PathRelative(
-        e_y=ps.e_y,
-        e_z=ps.e_z,
-        theta=ps.theta,
-        psi=ps.psi,
-        u=nav.u,
-        v=nav.v,
-        w=nav.w,
-        q=nav.q,
-        r=nav.r,
-        u_dot=nav.u_dot,
-        v_dot=nav.v_dot,
-        w_dot=nav.w_dot,
-        theta_ned=nav.theta,
-    )
+    # Positional, in field order (e_y, e_z, theta, psi, u, v, w, q, r, u_dot, v_dot, w_dot,
+    # theta_ned): keyword arguments cost this dataclass ~0.9 us more per call.
+    return PathRelative(ps.e_y, ps.e_z, ps.theta, ps.psi, nav.u, nav.v, nav.w, nav.q, nav.r,
+                        nav.u_dot, nav.v_dot, nav.w_dot, nav.theta)

@@ -14,10 +14,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from autopilot.path import PathState, PathTracker
+from autopilot.path import PathState, PathTracker, attitude_in_frame
 from geometry.path import Path
-from geometry.rotations import Rot, Vec3, rotation_to_euler
-from geometry.turn_path import Arc, Located, TurnPath, locate, segment_of, speed_factor
+from geometry.rotations import Rot, rotation_to_euler
+from geometry.turn_path import Arc, TurnPath, locate, segment_of, speed_factor
 
 
 @dataclass(slots=True)
@@ -59,26 +59,14 @@ class TurnTracker:
         self._k = k
         reached = tuple(range(k_old + 1, k + 1))
         dx, dy, dz = self.offset
-        r_pb = _attitude_in(loc, R_nb)
+        r_pb = attitude_in_frame(loc.x_axis, loc.y_axis, loc.z_axis, R_nb)
         phi, theta, psi = rotation_to_euler(r_pb)
         rate = piece.sign / loc.rho if isinstance(piece, Arc) and loc.rho > 0.0 else 0.0
-        return TurnState(
-            k=k, switched=bool(reached), reached=reached, x_p=loc.x_p, y_p=loc.y_p, z_p=loc.z_p,
-            e_y=loc.y_p - dy, e_z=loc.z_p - dz, x=loc.x, xi=loc.x - dx, phi=phi, theta=theta,
-            psi=psi, R_pb=r_pb, kappa=speed_factor(piece, dy), turn_rate_per_speed=rate,
-        )
-
-
-def _attitude_in(loc: Located, R_nb: Rot) -> Rot:
-    """R_pb = R_p^T R_nb for the path frame of ``loc``."""
-    r0, r1, r2 = R_nb
-
-    def row(a: Vec3) -> Vec3:
-        return (a[0] * r0[0] + a[1] * r1[0] + a[2] * r2[0],
-                a[0] * r0[1] + a[1] * r1[1] + a[2] * r2[1],
-                a[0] * r0[2] + a[1] * r1[2] + a[2] * r2[2])
-
-    return (row(loc.x_axis), row(loc.y_axis), row(loc.z_axis))
+        # Positional, in field order (PathState's, then kappa, turn_rate_per_speed): keyword
+        # arguments cost a dataclass this size ~1.5 us more per call.
+        return TurnState(k, bool(reached), reached, loc.x_p, loc.y_p, loc.z_p, loc.y_p - dy,
+                         loc.z_p - dz, loc.x, loc.x - dx, phi, theta, psi, r_pb,
+                         speed_factor(piece, dy), rate)
 
 
 def make_tracker(path: Path, radius: float,

@@ -66,7 +66,22 @@ def commanded_speed_rate(a: float, xi_own: float, xi_own_dot: float,
                          neighbours: Iterable[Sequence[float]], u_d_dot: float = 0.0) -> float:
     """Continuous part of u_cj_dot; neighbours yield (gamma_ji, xi_i_hat, xi_i_hat_dot)."""
     terms = list(neighbours)
-    s = coordination_sum(xi_own, terms)
+    return _rate_from_sum(a, xi_own_dot, coordination_sum(xi_own, terms), terms, u_d_dot)
+
+
+def commanded_speed_and_rate(u_d: float, a: float, xi_own: float, xi_own_dot: float,
+                             neighbours: Sequence[Sequence[float]], u_d_dot: float = 0.0
+                             ) -> tuple[float, float]:
+    """(u_cj of (3.51), the continuous part of u_cj_dot) from one sum S_j: what
+    :func:`commanded_speed` and :func:`commanded_speed_rate` give, for a control step that needs
+    both. neighbours: (gamma_ji, xi_i_hat, xi_i_hat_dot) each."""
+    s = coordination_sum(xi_own, neighbours)
+    return (_speed_from_sum(u_d, a, s),
+            _rate_from_sum(a, xi_own_dot, s, neighbours, u_d_dot))
+
+
+def _rate_from_sum(a: float, xi_own_dot: float, s: float,
+                   terms: Iterable[Sequence[float]], u_d_dot: float) -> float:
     r = 0.0
     for gamma, _xi_hat, xi_hat_dot in terms:
         r += gamma * (xi_own_dot - xi_hat_dot)

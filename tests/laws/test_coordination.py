@@ -14,6 +14,7 @@ from comms.channel import FormationChannel, MemoryNetwork
 from comms.config import parse_comms
 from laws.coordination import (
     commanded_speed,
+    commanded_speed_and_rate,
     commanded_speed_rate,
     coordination_sum,
     g,
@@ -57,6 +58,11 @@ def test_commanded_speed_by_hand():
         0.1 - 0.8 / math.pi
     )
     assert commanded_speed(2.0, 1.0, 3.0, []) == 2.0  # no neighbour: u_d
+    # The one-sum form of a control step gives both, bit for bit.
+    for u_d_dot in (0.0, 0.1):
+        assert commanded_speed_and_rate(2.0, 1.0, 10.0, 2.1, neighbours, u_d_dot) == (
+            commanded_speed(2.0, 1.0, 10.0, neighbours),
+            commanded_speed_rate(1.0, 10.0, 2.1, neighbours, u_d_dot))
     # behind its neighbours a vehicle speeds up, ahead it slows down, within (u_d - a, u_d + a)
     assert 2.0 < commanded_speed(2.0, 1.0, 0.0, [(4.0, 100.0)]) < 3.0
     assert 1.0 < commanded_speed(2.0, 1.0, 100.0, [(4.0, 0.0)]) < 2.0
