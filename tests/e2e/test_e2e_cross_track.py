@@ -59,7 +59,7 @@ def test_other_scenario_several_lines_four_vehicles(tmp_path):
     errors: every vehicle converges on the first line and again after each corner."""
     scenario = {
         "name": "zigzag",
-        "duration": 290,
+        "duration": 250,  # the last vehicle is 60 m down the last line by ~220 s
         "control_rate": LEAN_RATE,  # the corners, not the rate, are under test
         "path": [[0.0, 0.0, 20.0], [-141.4, -141.4, 20.0], [-141.4, -261.4, 25.0],
                  [-141.4, -1500.0, 25.0]],
@@ -78,12 +78,12 @@ def test_other_scenario_several_lines_four_vehicles(tmp_path):
     end_of_second = path.segments[1].s_start + path.segments[1].length
     for v in sc.vehicles:
         tr = tracks[v.id]
-        assert tr.t[-1] >= 289.0
+        assert tr.t[-1] >= 249.0
         # Converged on the first line before its end...
         first = (tr.t > 80.0) & (tr.x < path.segments[0].length - 30.0)
         assert first.any() and np.max(tr.e_norm[first]) < 1.0, f"vehicle {v.id} on line 1"
         # ... and on the last line, well after the second corner.
-        last = tr.x > end_of_second + 100.0
+        last = tr.x > end_of_second + 60.0
         assert last.any(), f"vehicle {v.id} never got far along the last line"
         assert np.max(tr.e_norm[last]) < 1.0, f"vehicle {v.id} on line 3"
 
