@@ -57,7 +57,7 @@ def test_formation_turns_a_corner_as_one_body(tmp_path):
     it; after the turn the vehicles are back on their lines."""
     scenario = {
         "name": "turn-e2e",
-        "duration": 260,
+        "duration": 220,  # in-process, the last vehicle is within 0.5 m of its line by 175 s
         "control_rate": LEAN_RATE,
         "path": [[0.0, 0.0, 30.0], [160.0, 0.0, 30.0], [160.0, 400.0, 30.0]],
         "speed": 1.5,
@@ -76,5 +76,5 @@ def test_formation_turns_a_corner_as_one_body(tmp_path):
     assert turns["min_separation_ratio"] > 0.5, turns
     for j, tr in tracks.items():
         assert tr.k[-1] == 1, j  # on the second leg
-        assert np.max(np.abs(tr.e_y[tr.t > 240.0])) < 0.5, j
+        assert np.max(np.abs(tr.e_y[tr.t > 200.0])) < 0.5, j
     assert summary["formation"]["max_error_m"] < 3.0
