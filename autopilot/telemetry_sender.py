@@ -65,10 +65,12 @@ class TelemetrySender:
         return tm.mission_current(self.gcs.mav, seq, len(self.items), self.auto)
 
     def greeting(self) -> list[mavlink2.MAVLink_message]:
-        """GcsLink: a new ground station gets GPS_GLOBAL_ORIGIN and HOME_POSITION at once."""
-        if self.gcs is None or self.origin is None:
+        """GcsLink: a new ground station gets a HEARTBEAT at once (it need not wait for the
+        1 Hz one to know the vehicle is there), and GPS_GLOBAL_ORIGIN and HOME_POSITION once
+        the origin is known."""
+        if self.gcs is None:
             return []
-        return self._origin_messages()
+        return [self.heartbeat(), *(self._origin_messages() if self.origin is not None else ())]
 
     def _send_origin(self) -> None:
         if self.gcs is None or self.origin is None:

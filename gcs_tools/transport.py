@@ -4,7 +4,9 @@ clients (:mod:`gcs_tools.protocols`), which :class:`gcs_tools.client.VehicleLink
 The autopilot binds its GCS port and answers whoever sends to it, so the link
 works like pymavlink's ``udpout:HOST:PORT``: an unbound UDP socket sends to the
 vehicle and receives the replies on the ephemeral port the OS gave it.  The GCS
-speaks first (a HEARTBEAT at once, then one a second, as QGroundControl does).
+speaks first (a HEARTBEAT at once, then one a second as QGroundControl does; every
+:data:`FIRST_CONTACT_PERIOD` until the vehicle's first HEARTBEAT, which the autopilot sends as
+soon as it hears a new ground station).
 
 The dialect module is used directly (not ``mavutil``): ``mavutil`` picks MAVLink
 1 or 2 from a process-wide environment variable and its parser state is not
@@ -51,6 +53,7 @@ STATUSTEXT_LEN = 50  # bytes of text in one STATUSTEXT
 DEFAULT_TIMEOUT = 1.0  # s to wait for one reply before resending
 DEFAULT_RETRIES = 5  # resends before giving up
 STATUSTEXT_GRACE = 0.3  # s to wait for a STATUSTEXT that explains a refusal
+FIRST_CONTACT_PERIOD = 0.2  # s between heartbeats until the vehicle's first
 RECEIVE_BUFFER = 4 << 20  # bytes of socket receive buffer asked for (the kernel may cap it)
 
 
@@ -261,7 +264,10 @@ class MavlinkTransport:
         )
 
     def _heartbeat_loop(self) -> None:
-        while not self._stop.wait(self.heartbeat_period):
+        # Until the vehicle answers, a HEARTBEAT every FIRST_CONTACT_PERIOD: an autopilot still
+        # starting misses the first, and it knows a ground station only from its heartbeats.
+        while not self._stop.wait(self.heartbeat_period if self._heartbeat_seen.is_set()
+                                  else min(FIRST_CONTACT_PERIOD, self.heartbeat_period)):
             self.send_heartbeat()
 
     def _receive_loop(self) -> None:

@@ -168,16 +168,19 @@ def test_origin_from_the_plant_is_reported(gcs):
 
 def test_a_ground_station_heard_later_gets_the_origin_at_once(vehicle):
     """The origin went out when the plant gave it; a station whose first heartbeat comes
-    afterwards gets GPS_GLOBAL_ORIGIN and HOME_POSITION in answer to it, without asking."""
+    afterwards gets, in answer to it and before anything else, the vehicle's HEARTBEAT (it
+    need not wait for the 1 Hz one), GPS_GLOBAL_ORIGIN and HOME_POSITION, without asking."""
     late = Gcs(vehicle[0])
     try:
         late.send(late.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-        got = {}
-        for _ in range(2):
-            m = late.recv(("GPS_GLOBAL_ORIGIN", "HOME_POSITION"), timeout=2.0,
-                          cond=lambda m: m.get_type() not in got)
-            assert m is not None, got
-            got[m.get_type()] = m
+        first: list[M.MAVLink_message] = []
+        while len(first) < 3:
+            m = late.recv(tuple(cls.msgname for cls in M.mavlink_map.values()), timeout=2.0)
+            assert m is not None, first
+            first.append(m)
+        assert [m.get_type() for m in first] == ["HEARTBEAT", "GPS_GLOBAL_ORIGIN",
+                                                 "HOME_POSITION"]
+        got = {m.get_type(): m for m in first}
         assert got["HOME_POSITION"].latitude == int(ORIGIN[0] * 1e7)
         assert got["GPS_GLOBAL_ORIGIN"].longitude == int(ORIGIN[1] * 1e7)
     finally:

@@ -205,3 +205,29 @@ def test_a_failing_listener_does_not_stop_the_link(vehicle: FakeVehicle, tmp_pat
         first = tlog.count
         link.upload_mission(PATH)  # needs the receive thread
         assert tlog.count > first and link.listener_errors >= 1
+
+
+def test_heartbeats_come_fast_until_the_vehicle_answers() -> None:
+    """Until the vehicle's first HEARTBEAT the link sends one every FIRST_CONTACT_PERIOD
+    (an autopilot still starting misses the first); then one a second. Three heartbeats of a
+    silent vehicle's link take 0.4 s (at 1 Hz they would take 2 s); once the vehicle has
+    answered, the next comes about a second later."""
+    from gcs_tools.transport import FIRST_CONTACT_PERIOD
+
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    silent.settimeout(5.0)
+    mav = M.MAVLink(None, srcSystem=7, srcComponent=1)
+    with contextlib.closing(silent), VehicleLink(7, "127.0.0.1", silent.getsockname()[1]) as link:
+        t0 = time.monotonic()
+        for _ in range(3):
+            data, gcs = silent.recvfrom(65535)
+            assert mav.parse_buffer(data)[0].get_type() == "HEARTBEAT"
+        assert time.monotonic() - t0 < 2.0 - FIRST_CONTACT_PERIOD  # not the 1 Hz schedule
+        hb = mav.heartbeat_encode(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        silent.sendto(hb.pack(mav), gcs)
+        assert link.wait_heartbeat(5) is not None
+        silent.recvfrom(65535)  # perhaps one sent before ours arrived
+        t1 = time.monotonic()
+        silent.recvfrom(65535)
+        assert time.monotonic() - t1 > 0.5  # the 1 Hz schedule from then on
