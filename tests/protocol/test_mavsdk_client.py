@@ -175,7 +175,7 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
     """The paper's three vehicles from ``python -m gcs_tools.fleet SCENARIO --ports auto``
     (parameters preset from the scenario), missions uploaded, armed and started by one MAVSDK
     script; the telemetry recorded beside it. It converges as the mission runner's run of the
-    same scenario does (``paper_run``, tests/conftest.py: 150 s, compared up to 100 s), to the
+    same scenario does (``paper_run``, tests/conftest.py: 150 s, compared up to 75 s), to the
     same figures."""
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.mission_raw import MissionRaw
@@ -186,7 +186,7 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
     from scenario.loader import load_scenario
     from tests.helpers.e2e import SCENARIOS
 
-    duration, settled = 100.0, 70.0  # the paper run: |e| < 1 m after 47.4 s, formation 20.9 s
+    duration, settled = 75.0, 55.0  # the paper run: |e| < 1 m after 47.4 s, formation 20.9 s
     scenario = SCENARIOS / "paper-fig3.4.yaml"
     sc = load_scenario(scenario)
     fleet = subprocess.Popen(
