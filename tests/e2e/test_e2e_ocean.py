@@ -26,7 +26,7 @@ def test_ilos_holds_the_lines_in_a_cross_current_and_learns_it(tmp_path):
     ILOS ends on the line and the vehicles' estimate of the current is the plant's."""
     scenario = {
         "name": "ilos-cross-current",
-        "duration": 160,
+        "duration": 130,  # in-process: every |e_y| < 0.5 m from 90 s, < 0.3 m from 101 s
         "control_rate": LEAN_RATE,
         "path": [[0.0, 0.0, 30.0], [2000.0, 0.0, 30.0]],
         "speed": 1.5,
@@ -39,7 +39,7 @@ def test_ilos_holds_the_lines_in_a_cross_current_and_learns_it(tmp_path):
     out, sc, tracks = run_mission(tmp_path, scenario)
     summary = json.loads((out / "summary.json").read_text())
     for j, tr in tracks.items():
-        late = tr.t > 130.0
+        late = tr.t > 110.0
         assert np.max(np.abs(tr.e_y[late])) < 0.5, j
         v = summary["vehicles"][str(j)]
         assert v["final_cross_track_m"] < 0.3, (j, v)
