@@ -78,10 +78,11 @@ def test_lossy_acoustic_link(tmp_path):
     assert 0.25 < lost_rate < 0.35
 
 
-def _scenario(name: str, n: int, links, comms: dict, duration: float = 130.0) -> dict:
+def _scenario(name: str, n: int, links, comms: dict, duration: float = 120.0) -> dict:
     """Vehicles 12 m apart abreast (10 m steps along), 20-35 m off their lines at 0.5 m/s:
     in the in-process loop every such run has |e| < 1 m and the along-track spread
-    < 0.5 m for good within 50 s, so ``duration`` leaves a settled last minute to check.
+    < 0.5 m for good within 50 s (the ring and the line graph of the tests below: by 44 and
+    46 s), so ``duration`` leaves a settled last minute to check.
     The loop runs at LEAN_RATE (tests.helpers.e2e, 50 Hz): these tests are about the graph,
     the link and the losses, not the control rate."""
     starts = [(20.0, 20.0), (-25.0, -25.0), (20.0, 20.0), (-15.0, 10.0), (10.0, -15.0)]
@@ -119,7 +120,7 @@ def test_bursty_gilbert_elliott_link_five_vehicles_ring(tmp_path):
              "loss": {"model": "gilbert-elliott", "p_gb": 0.1, "p_bg": 0.3, "loss_good": 0.05,
                       "loss_bad": 0.9},
              "seed": 3}
-    out, sc, tracks = run_mission(tmp_path, _scenario("ge-ring", 5, links, comms, 140.0))
+    out, sc, tracks = run_mission(tmp_path, _scenario("ge-ring", 5, links, comms, 120.0))
     _assert_formation(sc, tracks)
     link = _link_totals(out)
     assert link["lnk_lost"] > 0.1 * (link["lnk_lost"] + link["lnk_rx"])
