@@ -156,6 +156,10 @@ class Framer:
         self.compid = compid
         self.seq = 0
         self._mav = new_mavlink(sysid, compid)
+        self._odometry = mavframe.HeadFrame(sysid, compid, ODOMETRY_ID, _HOT[ODOMETRY_ID][0],
+                                            _ODO_HEAD, _ODO_TAIL)
+        self._imu = mavframe.HeadFrame(sysid, compid, HIGHRES_IMU_ID, _HOT[HIGHRES_IMU_ID][0],
+                                       _IMU_HEAD, _IMU_TAIL)
 
     def frame(self, msg_id: int, crc_extra: bytes, payload: bytes) -> bytes:
         """One unsigned frame of a serialized payload (trailing zeros cut, at least 1 byte)."""
@@ -175,10 +179,10 @@ class Framer:
     def state(self, time_usec: int, r: Sequence[float]) -> bytes:
         """The ODOMETRY + HIGHRES_IMU datagram of one navigation row (SensorSample.from_row's
         order; the plant sends its rows without making samples of them)."""
-        odo = _ODO_HEAD.pack(time_usec, *r[:13]) + _ODO_TAIL
-        imu = _IMU_HEAD.pack(time_usec, r[13], r[14], r[15], r[10], r[11], r[12]) + _IMU_TAIL
-        return (self.frame(ODOMETRY_ID, _HOT[ODOMETRY_ID][0], odo)
-                + self.frame(HIGHRES_IMU_ID, _HOT[HIGHRES_IMU_ID][0], imu))
+        seq = self.seq
+        self.seq = (seq + 2) & 0xFF
+        return (self._odometry(seq, time_usec, *r[:13])
+                + self._imu((seq + 1) & 0xFF, time_usec, r[13], r[14], r[15], r[10], r[11], r[12]))
 
     def actuators(self, time_usec: int, pitch: float, yaw: float, thrust: float,
                   mode: int) -> bytes:
@@ -221,6 +225,10 @@ def decode_sensors(data: bytes) -> SensorSample | None:
 
 def decode_actuators_datagram(data: bytes) -> list[tuple[int, ActuatorSample]] | None:
     """(sender sysid, sample) of each HIL_ACTUATOR_CONTROLS of a datagram holding only those."""
+    if mavframe.is_whole_frame(data, HIL_ACTUATOR_CONTROLS_ID, _HOT[HIL_ACTUATOR_CONTROLS_ID]):
+        # The usual answer (mode != 0: nothing cut), read in place.
+        t, pitch, yaw, thrust, mode = _ACT_READ.unpack_from(data, mavframe.HEADER_LEN)
+        return [(data[5], ActuatorSample(t, pitch, yaw, thrust, mode))]
     frames = unframe(data)
     if frames is None:
         return None

@@ -41,6 +41,33 @@ def frame(seq: int, sysid: int, compid: int, msg_id: int, crc_extra: bytes,
     return body + crc16(crc_extra, crc16(body[1:])).to_bytes(2, "little")
 
 
+class HeadFrame:
+    """Unsigned MAVLink 2 frames of one sender and message type whose payload is a head of
+    changing fields and a constant tail: the same bytes as :func:`frame`, with one ``struct``
+    call for the header and the head together.
+
+    The tail must hold a nonzero byte, so the trailing-zero cut never reaches the head: the
+    cut tail and the payload length are then constants (the plant's ODOMETRY and
+    HIGHRES_IMU, sent for every vehicle every control period).
+    """
+
+    def __init__(self, sysid: int, compid: int, msg_id: int, crc_extra: bytes,
+                 head: struct.Struct, tail: bytes) -> None:
+        self._tail = tail.rstrip(b"\0")
+        if not self._tail:
+            raise ValueError("the constant tail must hold a nonzero byte")
+        # The header after the magic byte: len incompat compat | seq | sysid compid msgid(24).
+        self._before_seq = bytes((head.size + len(self._tail), 0, 0))
+        self._after_seq = struct.pack("<BBHB", sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
+        self._pack = struct.Struct("<3sB5s" + head.format.lstrip("<=")).pack
+        self._crc_extra = crc_extra
+
+    def __call__(self, seq: int, *head: object) -> bytes:
+        """The frame with sequence number ``seq`` of the head fields ``head``."""
+        body = self._pack(self._before_seq, seq, self._after_seq, *head) + self._tail
+        return b"\xfd" + body + crc16(self._crc_extra, crc16(body)).to_bytes(2, "little")
+
+
 class Packed(NamedTuple):
     """A message serialized without a pymavlink object: id, CRC_EXTRA (one byte) and the
     full-length payload in wire order (:class:`Encoder`)."""
@@ -127,6 +154,17 @@ def frame_spans_of(data: bytes, known: dict[int, tuple[bytes, int]]
         out.append((i, end, msg_id))
         i = end
     return out or None
+
+
+def is_whole_frame(data: bytes, msg_id: int, entry: tuple[bytes, int]) -> bool:
+    """True if ``data`` is exactly one CRC-valid, unsigned MAVLink 2 frame of ``msg_id`` with
+    its full-length payload (nothing cut), ``entry`` being its (CRC_EXTRA, full length): a
+    datagram :func:`frame_spans_of` takes as that one frame, checked without the general
+    scan (the plant takes one such HIL_ACTUATOR_CONTROLS per vehicle and control period)."""
+    n = len(data)
+    return (n == HEADER_LEN + entry[1] + CRC_LEN and data[0] == STX_V2 and data[1] == entry[1]
+            and data[2] == 0 and data[7] | data[8] << 8 | data[9] << 16 == msg_id
+            and crc16(entry[0], crc16(data[1:n - CRC_LEN])) == data[n - 2] | data[n - 1] << 8)
 
 
 def unframe(data: bytes, known: dict[int, tuple[bytes, int]]

@@ -169,6 +169,24 @@ def test_anything_unusual_is_left_to_pymavlink():
     assert hil.decode_actuators_datagram(good) is None
 
 
+def test_actuator_decoder_agrees_with_pymavlink_on_altered_datagrams():
+    """The one-whole-frame shortcut (comms.mavframe.is_whole_frame) takes exactly what the
+    general scan takes: every single-bit flip, every cut, two frames in one datagram."""
+    act = hil.new_mavlink(3, 1)
+    good = _pymavlink_actuators(act, 77, 0.25, -0.5, 0.75, hil.ARMED_AUTO)
+    cut = _pymavlink_actuators(act, 78, 0.5, 0.0, 0.0, 0)  # trailing zeros cut
+    cases = [good, cut, good + cut, good[:-1], good + b"\x00"]
+    cases += [good[:i] + bytes([good[i] ^ (1 << b)]) + good[i + 1:]
+              for i in range(len(good)) for b in range(8)]
+    for data in cases:
+        parser = hil.new_mavlink(200)
+        msgs = parser.parse_buffer(data) or []
+        ok = bool(msgs) and all(m.get_type() == "HIL_ACTUATOR_CONTROLS" for m in msgs)
+        want = ([(m.get_srcSystem(), hil.decode_actuators(m)) for m in msgs]
+                if ok and sum(len(m.get_msgbuf()) for m in msgs) == len(data) else None)
+        assert hil.decode_actuators_datagram(data) == want, data.hex()
+
+
 def test_mismatched_sample_times_are_refused():
     framer = hil.Framer(hil.PLANT_SYSID, hil.PLANT_COMPID)
     rng = random.Random(4)
