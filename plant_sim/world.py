@@ -48,6 +48,11 @@ def initial_states(sc: Scenario) -> np.ndarray:
     return states
 
 
+def _unit(value: float) -> float:
+    """``value`` clipped to [-1, 1] (itself if inside, so -0.0 stays -0.0)."""
+    return -1.0 if value < -1.0 else 1.0 if value > 1.0 else value
+
+
 class World:
     """All vehicles of one scenario, stepped together."""
 
@@ -60,6 +65,7 @@ class World:
         self.states = initial_states(sc)
         n = len(self.ids)
         self.cmd = np.zeros((n, 3))  # physical commands (T, delta_s, delta_r)
+        self._cmd_rows = list(self.cmd)  # views of its rows, for set_command
         self._t_max, self._delta_max = self.vehicle.T_max, self.vehicle.delta_max
         self.ocean = OceanCurrent(sc.ocean_current, sc.ocean_gauss_markov)
         self.current = self.ocean.ned  # NED m/s, held over each step (plant_sim.ocean)
@@ -84,14 +90,16 @@ class World:
         nose-right (positive r) moment. These are the *commanded* values; the first-order
         actuator lags live in plant_sim.dynamics. Plain floats: per vehicle and step.
         """
-        bad = False
-        out = []
-        for value in (thrust, pitch, yaw):
-            if not math.isfinite(value):
-                value, bad = 0.0, True
-            out.append(-1.0 if value < -1.0 else 1.0 if value > 1.0 else value)
-        self.cmd[index] = (out[0] * self._t_max, -out[1] * self._delta_max,
-                           -out[2] * self._delta_max)
+        isfinite = math.isfinite
+        bad = not (isfinite(thrust) and isfinite(pitch) and isfinite(yaw))
+        if bad:
+            thrust, pitch, yaw = (v if isfinite(v) else 0.0 for v in (thrust, pitch, yaw))
+        # Element by element into a row view made once: assigning a tuple to self.cmd[index]
+        # costs more than all the arithmetic (timeit: 1.5 -> 0.8 us a call).
+        row = self._cmd_rows[index]
+        row[0] = _unit(thrust) * self._t_max
+        row[1] = -_unit(pitch) * self._delta_max
+        row[2] = -_unit(yaw) * self._delta_max
         return bad
 
     def advance(self, dt: float) -> None:
