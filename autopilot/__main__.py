@@ -6,6 +6,16 @@ ground stations on its GCS port, and Zenoh to the other vehicles. See ``--help``
 
 from __future__ import annotations
 
+import gc
+
+# Start-up builds ~100k long-lived objects (pymavlink's dialect, numpy, Zenoh) and almost no
+# garbage, yet the cyclic collector passed over them ~80 times while importing: ~19 ms of CPU
+# per autopilot process (measured with gc.callbacks), and the suite starts hundreds. So the
+# imports below run without it; run as ``python -m autopilot`` their objects are then frozen
+# (never scanned again; the control loop's own allocations leave no cycles).
+_GC_WAS_ENABLED = gc.isenabled()
+gc.disable()
+
 import argparse
 import dataclasses
 import logging
@@ -27,6 +37,11 @@ from comms.config import ConfigError
 from comms.mavudp import load_signing_key
 from laws.nominal_model import NominalModel
 from scenario.defaults import MAX_VEHICLES
+
+if __name__ == "__main__":
+    gc.freeze()
+if _GC_WAS_ENABLED:
+    gc.enable()
 
 PLANT_BASE_PORT = 4560
 DEFAULT_NICE = 5  # see _lower_priority
