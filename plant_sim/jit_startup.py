@@ -29,12 +29,17 @@ def _no_blas() -> None:
 
 def skip_blas_probe() -> bool:
     """Import ``numba.np.arraymath`` with its BLAS probe answering "none"; False (doing
-    nothing) if it was imported already, when the probe has run."""
+    nothing) if it was imported already, when the probe has run, or if this numba has no such
+    probe (tests/laws/test_plant_startup.py then fails: scipy.linalg is back)."""
     if "numba.np.arraymath" in sys.modules:
         return False
-    from numba.np import linalg  # arraymath binds linalg.ensure_blas on import
-
-    probe = linalg.ensure_blas
+    try:
+        from numba.np import linalg  # arraymath binds linalg.ensure_blas on import
+    except ImportError:  # another numba layout: its own start-up, merely slower
+        return False
+    probe = getattr(linalg, "ensure_blas", None)
+    if probe is None:
+        return False
     linalg.ensure_blas = _no_blas
     try:
         import numba.np.arraymath  # noqa: F401  (sets _HAVE_BLAS once, here)
