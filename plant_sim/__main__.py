@@ -2,6 +2,17 @@
 
 from __future__ import annotations
 
+import gc
+
+# The imports below (numba, numpy, pymavlink's dialect) and numba's own start-up build ~110k
+# long-lived objects and almost no garbage, yet the cyclic collector passed over them ~180
+# times: ~40 ms of CPU per plant start (gc.callbacks), and the suite starts the plant ~60 times.
+# So they run without it; run as ``python -m plant_sim`` their objects are then frozen (never
+# scanned again). As in autopilot/__main__.py; imported as a module, only the imports run
+# without the collector.
+_GC_WAS_ENABLED = gc.isenabled()
+gc.disable()
+
 import argparse
 import logging
 import math
@@ -13,6 +24,12 @@ from plant_sim.jit_startup import skip_blas_probe
 from plant_sim.server import HOLD_TIMEOUT, HoldTimeout, PlantServer
 from plant_sim.world import World
 from scenario.loader import load_scenario
+
+if __name__ == "__main__":
+    skip_blas_probe()  # numba's registries, still without the collector (main() repeats it)
+    gc.freeze()
+if _GC_WAS_ENABLED:
+    gc.enable()
 
 PLANT_BASE_PORT = 4560
 
