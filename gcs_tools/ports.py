@@ -9,8 +9,12 @@ Zenoh peers on TCP 7447+j-1.  Tests and parallel runs on one machine use
 
 from __future__ import annotations
 
+import fcntl
+import os
 import random
 import socket
+import tempfile
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,24 +56,60 @@ def ephemeral_range() -> tuple[int, int]:
         return 32768, 60999  # Linux's default
 
 
+RESERVATIONS = Path(tempfile.gettempdir()) / "auv-sitl-ports.lock"
+_reserve_lock = threading.Lock()
+_reserved_here: set[int] = set()  # ports this process holds
+_reservations_fd: int | None = None
+
+
+def reserve(port: int) -> bool:
+    """Hold ``port`` for the rest of this process's life against every other process's
+    :class:`PortAllocator` on this machine; False if one of them (or this process) has it.
+
+    The hold is a one-byte POSIX lock at offset ``port`` of one shared file
+    (:data:`RESERVATIONS`): the kernel drops it when the process exits, however it ends, so
+    nothing is left to clean up. Two runs started at once (test workers, parallel sweeps,
+    mission.py by hand) would otherwise both find a port free in the second between drawing
+    it and their children binding it. POSIX locks never conflict within one process, hence
+    the set of this process's own. Without the shared file (not writable) the bind check is
+    all there is.
+    """
+    global _reservations_fd
+    with _reserve_lock:
+        if port in _reserved_here:
+            return False
+        if _reservations_fd is None:
+            try:
+                _reservations_fd = os.open(RESERVATIONS, os.O_RDWR | os.O_CREAT, 0o666)
+            except OSError:
+                _reservations_fd = -1
+        if _reservations_fd >= 0:
+            try:
+                fcntl.lockf(_reservations_fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, port)
+            except OSError:
+                return False
+        _reserved_here.add(port)
+        return True
+
+
 class PortAllocator:
     """Hands out free loopback ports, never the same one twice.
 
     A port is drawn at random below the kernel's ephemeral range (``ephemeral_range``) and
-    kept if it binds. The socket is closed again before the child process binds it, so
-    something else could take the port in between; drawing outside the ephemeral range rules
-    out the usual culprit, the ephemeral ports the run's own processes (and every other
-    program) get for their client sockets and Zenoh connections: with ports from ``bind(0)``
-    a 30-vehicle run lost one of its 90 ports in 1 of 7 starts. The ``issued``
-    set rules out handing a port out twice within one run (one allocator). Where the
-    ephemeral range leaves no room below it, ports come from ``bind(0)``.
+    kept if it binds and :func:`reserve` holds it for this process. The socket is closed
+    again before the child process binds it, so something else could take the port in
+    between: another run's allocator cannot (the reservation), and drawing outside the
+    ephemeral range rules out the usual other culprit, the ephemeral ports the run's own
+    processes (and every other program) get for their client sockets and Zenoh connections:
+    with ports from ``bind(0)`` a 30-vehicle run lost one of its 90 ports in 1 of 7 starts.
+    Nor is a port handed out twice within one process (the reservation again).
+    Where the ephemeral range leaves no room below it, ports come from ``bind(0)``.
     """
 
     def __init__(self, host: str = LOOPBACK, attempts: int = 50,
                  rng: random.Random | None = None) -> None:
         self.host = host
         self.attempts = attempts
-        self.issued: set[int] = set()
         self.rng = rng or random.Random()
         self.lo, self.hi = LOWEST_PORT, ephemeral_range()[0] - 1
 
@@ -84,10 +124,8 @@ class PortAllocator:
         kinds = tuple(kinds)
         for _ in range(self.attempts):
             port = self._candidate(kinds[0])
-            if port in self.issued or not all(self._bindable(kind, port) for kind in kinds):
-                continue
-            self.issued.add(port)
-            return port
+            if all(self._bindable(kind, port) for kind in kinds) and reserve(port):
+                return port
         raise OSError(f"no free port on {self.host} after {self.attempts} attempts")
 
     def _bindable(self, kind: int, port: int) -> bool:

@@ -76,3 +76,30 @@ def test_plan_ports_contract_and_auto() -> None:
     assert len(set(numbers)) == 9
     with pytest.raises(ValueError, match="port mode"):
         plan_ports([1], "random")  # type: ignore[arg-type]
+
+
+def test_a_port_drawn_by_one_process_is_not_drawn_by_another_until_it_exits() -> None:
+    """Two runs started at once must not both get a port that neither has bound yet: the
+    allocator of another process skips a port this one holds (gcs_tools.ports.reserve), and
+    gets it once this one has exited; within one process two allocators never share one."""
+    import subprocess
+    import sys
+
+    from tests.helpers import ROOT
+
+    with _bind_below_ephemeral(ports.LOWEST_PORT + 500) as probe:
+        port = probe.getsockname()[1]
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from gcs_tools import ports; "
+         f"print(ports.reserve({port}), flush=True); sys.stdin.read()"],
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "True"
+        with _bind_below_ephemeral(port + 1) as probe:
+            other = probe.getsockname()[1]
+        assert PortAllocator(rng=_Scripted([port, other])).udp() == other  # held elsewhere
+    finally:
+        holder.communicate("", timeout=30)
+    assert PortAllocator(rng=_Scripted([port])).udp() == port  # free again after its exit
+    with pytest.raises(OSError, match="no free port"):
+        PortAllocator(attempts=1, rng=_Scripted([port])).udp()  # this process has it now
