@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import textwrap
@@ -15,14 +14,9 @@ import zenoh
 
 from comms.bus import FormationBus, session_config
 from comms.payload import decode, encode, encode_plan
+from tests.helpers.faults import free_port
 
 ORIGIN = (0.0, 0.0, 0.0)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def endpoint(port: int) -> str:
@@ -154,7 +148,17 @@ def test_preflight_plans_are_queried_pushed_cleared_and_garbage_is_counted():
         one.publish_plan((2.0, 1.5))
         assert wait_until(lambda: two.query_plans(0.5) == {1: (2.0, 1.5)}, 5.0)
         got: list = []
-        assert wait_until(lambda: got.extend(two.drain_plans()) or (1, (2.0, 1.5)) in got, 5.0)
+
+        def pushed() -> bool:
+            # A put reaches only the subscribers its session has heard of: two's subscriber
+            # declaration can still be on its way (a loaded machine, CI) after two's query
+            # reached one's queryable, so the same plan is put again until it has been routed.
+            one.publish_plan((2.0, 1.5))
+            time.sleep(0.05)
+            got.extend(two.drain_plans())
+            return (1, (2.0, 1.5)) in got
+
+        assert wait_until(pushed, 5.0)
         assert (1, (2.0, 1.5)) in one.drain_plans()  # its own put too (FleetPlans skips it)
         one.publish_plan(None)
         got.clear()
