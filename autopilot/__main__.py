@@ -33,9 +33,10 @@ from autopilot.ins import Ins, ins_for
 from autopilot.mission_store import MissionServer
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
-from comms import hil, safety_text
+from comms import hil, plant_link, safety_text
 from comms.config import ConfigError
 from comms.mavudp import load_signing_key
+from comms.plant_link import AutopilotEndpoint
 from comms.ports import gcs_port, plant_port
 from laws.nominal_model import NominalModel
 from scenario.defaults import MAX_VEHICLES
@@ -78,6 +79,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--sysid", type=int, required=True, help=f"vehicle id J, 1..{MAX_VEHICLES}")
     ap.add_argument("--plant-host", default="127.0.0.1", help="plant simulator host")
     ap.add_argument("--plant-port", type=int, help="plant UDP port (default 4560+J-1)")
+    ap.add_argument("--plant-link", choices=plant_link.KINDS, default="udp",
+                    help="udp (default, the contract's port) or unix: the plant's Unix datagram "
+                    "socket beside that port, for a plant on this host (Linux; what "
+                    "gcs_tools/mission.py launches, cheaper per datagram)")
     ap.add_argument("--gcs-bind", default="127.0.0.1",
                     help="address to bind the GCS port on (default loopback only)")
     ap.add_argument("--gcs-port", type=int, help="GCS UDP port to bind (default 14540+J-1)")
@@ -202,10 +207,8 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
 
-    plant = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    plant.bind(("127.0.0.1" if args.plant_host.startswith("127.") else "0.0.0.0", 0))
-    plant.connect((args.plant_host, args.plant_port))
-    plant.setblocking(False)
+    endpoint = AutopilotEndpoint(args.plant_link, args.plant_host, args.plant_port)
+    plant = endpoint.sock
     gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         gcs_sock.bind((args.gcs_bind, args.gcs_port))
@@ -233,8 +236,8 @@ def run(args: argparse.Namespace) -> int:
         framer = hil.Framer(args.sysid, hil.AUTOPILOT_COMPID)
         assembler = hil.SensorAssembler()
         ins = args.ins
-        log.info("vehicle %d up: plant %s:%d, GCS port %s:%d, fleet %s%s", args.sysid,
-                 args.plant_host, args.plant_port, args.gcs_bind, args.gcs_port, args.fleet,
+        log.info("vehicle %d up: plant %s, GCS port %s:%d, fleet %s%s", args.sysid,
+                 endpoint.describe(), args.gcs_bind, args.gcs_port, args.fleet,
                  ", MAVLink signing on" if args.key is not None else "")
 
         next_beat = next_hello = next_gcs_poll = 0.0
@@ -270,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
             if wall >= next_hello:
                 # Tells the plant where we are (and that we are alive); often until it answers.
                 next_hello = wall + (1.0 if plant_seen else 0.1)
+                endpoint.connect()  # a Unix peer must be up first: tried until it is
                 try:
                     plant.send(framer.pack(vehicle.heartbeat()))
                 except OSError:
@@ -280,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
         if ins is not None:
             log.info("navigation (ins): %s", ins.stats)
         gcs.log_stats()
-    plant.close()
+    endpoint.close()
     gcs_sock.close()
     return 0
 

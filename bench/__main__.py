@@ -185,8 +185,10 @@ def sitl_run(scenario: Path, work: Path, extra: list[str] = (),
     }
 
 
-def transport_run(scenario: Path, work: Path, extra: list[str] = ()) -> dict[str, Any]:
-    """The plant of ``scenario`` driven by bench.echo_autopilot stand-ins (one per vehicle)."""
+def transport_run(scenario: Path, work: Path, extra: list[str] = (),
+                  link: str | None = None) -> dict[str, Any]:
+    """The plant of ``scenario`` driven by bench.echo_autopilot stand-ins (one per vehicle),
+    over the stand-ins' default plant link or ``link`` (comms.plant_link)."""
     n = len(yaml.safe_load(scenario.read_text())["vehicles"])
     ports = PortAllocator()
     plant_ports = {j: ports.udp() for j in range(1, n + 1)}
@@ -201,7 +203,8 @@ def transport_run(scenario: Path, work: Path, extra: list[str] = ()) -> dict[str
         try:
             # The stand-ins wait for the plant (however slow its start), not the reverse.
             procs += [popen([sys.executable, "-m", "bench.echo_autopilot", "--sysid", str(j),
-                             "--plant-port", str(port), "--idle", "1"],
+                             "--plant-port", str(port), "--idle", "1",
+                             *(["--plant-link", link] if link else [])],
                             cwd=ROOT, env=env, start_new_session=True)
                       for j, port in plant_ports.items()]
             try:
@@ -357,8 +360,10 @@ def _bench(args: argparse.Namespace) -> int:
                     data["duration"] = paper_s
                     src = _scenario_file(data, folder)
                 res = repeat(args.repeat, lambda w, s=src: inprocess_run(s, w))
-            elif case == "transport":
-                res = repeat(args.repeat, lambda w: transport_run(PAPER, w, paper_extra))
+            elif case in ("transport", "transport-udp"):  # over the local link, or UDP
+                link = "udp" if case == "transport-udp" else None
+                res = repeat(args.repeat, lambda w, k=link: transport_run(PAPER, w, paper_extra,
+                                                                          k))
                 res["vehicles"], res["sim_s"] = 3, paper_s
             elif case == "scale":
                 res = {}

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import argparse
 import signal
-import socket
 import sys
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from comms import hil
+from comms.plant_link import KINDS, UNIX_AVAILABLE, AutopilotEndpoint
 
 THRUST = 0.5  # the fixed command: half thrust, fins centred
 STARTUP_TIMEOUT = 120.0  # wall s to wait for the plant's first state (it compiles at start-up)
@@ -30,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
                                  description=__doc__.split("\n")[0])
     ap.add_argument("--sysid", type=int, required=True, help="vehicle system id J")
     ap.add_argument("--plant-port", type=int, required=True, help="the plant's port of vehicle J")
+    ap.add_argument("--plant-link", choices=KINDS, default="unix" if UNIX_AVAILABLE else "udp",
+                    help="as the autopilot's (default unix, as gcs_tools launches them)")
     ap.add_argument("--idle", type=float, default=3.0,
                     help="exit after the plant was silent this many wall s (default 3)")
     args = ap.parse_args(argv)
@@ -37,10 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    sock.connect(("127.0.0.1", args.plant_port))
-    sock.setblocking(False)
+    endpoint = AutopilotEndpoint(args.plant_link, "127.0.0.1", args.plant_port)
+    sock = endpoint.sock
     framer = hil.Framer(args.sysid, hil.AUTOPILOT_COMPID)
     mav = hil.new_mavlink(args.sysid, hil.AUTOPILOT_COMPID)
     hello = mav.heartbeat_encode(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC,
@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             now = time.monotonic()
             if (now - started > STARTUP_TIMEOUT) if heard is None else (now - heard > args.idle):
                 break
+            endpoint.connect()
             try:
                 sock.send(framer.pack(hello))  # until the plant knows our address
             except OSError:

@@ -14,6 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from comms import hil
+from comms.plant_link import UNIX_AVAILABLE
 from gcs_tools import placement
 from gcs_tools.ports import LOOPBACK, VehiclePorts
 from gcs_tools.processes import ManagedProcess
@@ -72,6 +73,8 @@ class Launcher:
             "--comms", str(scenario_file), "--fleet", fleet,
             "--zenoh-listen", f"tcp/{LOOPBACK}:{own.zenoh}",
         ]  # fmt: skip
+        if UNIX_AVAILABLE:  # the plant it starts beside them is on this host (comms.plant_link)
+            argv += ["--plant-link", "unix"]
         for i, p in ports.items():
             if i != sysid:
                 argv += ["--zenoh-connect", f"tcp/{LOOPBACK}:{p.zenoh}"]

@@ -63,7 +63,7 @@ class Transport(Protocol):
 
 class _Port(Protocol):
     sysid: int
-    addr: tuple[str, int] | None
+    addr: object
     dead: bool
     framer: hil.Framer
 
@@ -89,7 +89,7 @@ class MediumLink:
         return true_positions(self.world)
 
     # -- hooks of plant_sim.server ------------------------------------------------------------
-    def take_answer(self, port: _Port, data: bytes, addr: tuple[str, int]) -> bytes:
+    def take_answer(self, port: _Port, data: bytes, addr: object) -> bytes:
         """The answer without its ``modem_tx`` frame, whose count is noted if it came from the
         vehicle's own address."""
         count, rest = hil.split_count(data, hil.TX_COUNT)

@@ -1,4 +1,5 @@
-"""The plant simulator's MAVLink shell: one UDP port per vehicle, lockstep or real time.
+"""The plant simulator's MAVLink shell: one UDP port per vehicle (and a Unix datagram socket
+beside it for autopilots on this host, comms.plant_link), lockstep or real time.
 
 Lockstep (default): the plant sends the state for time t to every vehicle, waits until
 each has answered it with ``HIL_ACTUATOR_CONTROLS`` (``time_usec`` == t), integrates one
@@ -33,8 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from comms import hil, navlink
+from comms import hil, navlink, plant_link
 from comms.mavudp import is_bad, parse_datagram
+from comms.plant_link import plant_local_socket
 from plant_sim.medium_link import MediumLink
 from plant_sim.separation import SeparationWatch, log_level, severity
 from plant_sim.truth import TruthLog
@@ -51,6 +53,9 @@ MAX_DATAGRAMS_PER_SOCKET = 64  # per _receive call: a flood on one port cannot s
 _MAX_DATAGRAM = 65535
 
 
+Address = tuple[str, int] | str | bytes  # UDP (host, port), or a Unix datagram peer's name
+
+
 class HoldTimeout(RuntimeError):
     """The clock was held at t=0 for ``hold_timeout`` wall s without progress."""
 
@@ -63,7 +68,9 @@ class Port:
     index: int
     sock: socket.socket
     framer: hil.Framer
-    addr: tuple[str, int] | None = None
+    local: socket.socket | None = None  # the Unix datagram socket beside it (comms.plant_link)
+    addr: tuple[str, int] | str | bytes | None = None
+    tx: socket.socket | None = None  # the socket ``addr`` was heard on (answers go back on it)
     mode: int = 0
     answered_us: int = -1
     dead: bool = False
@@ -72,6 +79,11 @@ class Port:
     foreign: int = 0  # frames with this sysid from another address while the vehicle answers
     last_rx: float = -math.inf  # wall time of the last frame from ``addr``
     stats: dict[str, int] = field(default_factory=lambda: {"answers": 0})
+
+    def send(self, data: bytes) -> None:
+        """To the vehicle's address, on the socket it was heard on (OSError as sendto's)."""
+        assert self.tx is not None and self.addr is not None
+        self.tx.sendto(data, self.addr)
 
 
 class PlantServer:
@@ -99,9 +111,13 @@ class PlantServer:
             sock.bind((bind, ports[sysid]))
             sock.setblocking(False)
             self.ports.append(Port(sysid, index, sock, hil.Framer(hil.PLANT_SYSID,
-                                                                  hil.PLANT_COMPID)))
-        self._socks = [p.sock for p in self.ports]
-        self._by_sock = {p.sock: p for p in self.ports}
+                                                                  hil.PLANT_COMPID),
+                                   plant_local_socket(ports[sysid])))
+        # The local sockets first: select() reports in list order, and launched autopilots use
+        # them.
+        self._socks = ([p.local for p in self.ports if p.local is not None]
+                       + [p.sock for p in self.ports])
+        self._by_sock = {s: p for p in self.ports for s in (p.sock, p.local) if s is not None}
         self.dt_us = int(round(1e6 / world.control_rate))
         self.step = 0
         self.stop_requested = False
@@ -130,7 +146,7 @@ class PlantServer:
             if p.addr is not None:
                 prefix = medium.state_prefix(p, t_us) if medium is not None else b""
                 try:
-                    p.sock.sendto(prefix + p.framer.state(t_us, row), p.addr)
+                    p.send(prefix + p.framer.state(t_us, row))
                 except OSError as e:
                     self.log.debug("send to vehicle %d failed: %s", p.sysid, e)
 
@@ -142,7 +158,7 @@ class PlantServer:
                 if medium is not None:
                     data = medium.state_prefix(p, t_us) + data
                 try:
-                    p.sock.sendto(data, p.addr)
+                    p.send(data)
                 except OSError as e:
                     self.log.debug("send to vehicle %d failed: %s", p.sysid, e)
 
@@ -151,7 +167,7 @@ class PlantServer:
         for p in self.ports:
             if p.addr is not None:
                 try:
-                    p.sock.sendto(p.framer.origin(o.lat, o.lon, o.alt), p.addr)
+                    p.send(p.framer.origin(o.lat, o.lon, o.alt))
                 except OSError:
                     pass
 
@@ -171,29 +187,29 @@ class PlantServer:
                     break
                 except OSError:
                     break
-                self._take(p, data, addr)
+                self._take(p, sock, data, addr)
                 if waiting and p.index not in missing:
                     # Its answer is in: the next select() reports anything else waiting, and
                     # the cycle does not pay a failing recvfrom per vehicle.
                     break
 
-    def _take(self, p: Port, data: bytes, addr: tuple[str, int]) -> None:
+    def _take(self, p: Port, sock: socket.socket, data: bytes, addr: Address) -> None:
         if self.medium is not None:
             data = self.medium.take_answer(p, data, addr)
         fast = hil.decode_actuators_datagram(data)
         if fast is None:
-            self._take_slow(p, data, addr)
+            self._take_slow(p, sock, data, addr)
             return
         for sysid, act in fast:
             if sysid != p.sysid:
                 p.wrong_sender += 1
                 continue
-            if p.addr != addr and not self._new_address(p, addr):
+            if p.addr != addr and not self._new_address(p, sock, addr):
                 continue
             p.last_rx = time.monotonic()
             self._apply(p, act)
 
-    def _take_slow(self, p: Port, data: bytes, addr: tuple[str, int]) -> None:
+    def _take_slow(self, p: Port, sock: socket.socket, data: bytes, addr: Address) -> None:
         """Any datagram the fast codec does not take (hello HEARTBEATs, garbage...)."""
         for msg in parse_datagram(self.mav, data):  # per datagram: ports share the parser
             if is_bad(msg):
@@ -203,14 +219,14 @@ class PlantServer:
                 # Only vehicle j may drive vehicle j's actuators.
                 p.wrong_sender += 1
                 continue
-            if p.addr != addr and not self._new_address(p, addr):
+            if p.addr != addr and not self._new_address(p, sock, addr):
                 continue
             p.last_rx = time.monotonic()
             act = hil.decode_actuators(msg)
             if act is not None:
                 self._apply(p, act)
 
-    def _new_address(self, p: Port, addr: tuple[str, int]) -> bool:
+    def _new_address(self, p: Port, sock: socket.socket, addr: Address) -> bool:
         """Take ``addr`` as vehicle p's address: the first one, or a new one once the current
         one has been silent for DEAD_AFTER (a restarted autopilot). Another process claiming
         system id j while vehicle j answers is refused (counted in ``foreign``): it must not
@@ -219,14 +235,14 @@ class PlantServer:
             p.foreign += 1
             return False
         first = p.addr is None
-        p.addr = addr
-        self.log.info("vehicle %d at %s:%d", p.sysid, *addr)
+        p.addr, p.tx = addr, sock
+        self.log.info("vehicle %d at %s", p.sysid, plant_link.describe(addr))
         if first:
             self._send_origin()
         else:  # a restarted autopilot needs the origin again, also once the clock runs
             o = self.world.origin
             try:
-                p.sock.sendto(p.framer.origin(o.lat, o.lon, o.alt), addr)
+                p.send(p.framer.origin(o.lat, o.lon, o.alt))
             except OSError:
                 pass
         return True
@@ -313,7 +329,7 @@ class PlantServer:
             if p.addr is None or (p.mode & hil.ARMED_AUTO) != hil.ARMED_AUTO:
                 continue
             try:
-                p.sock.sendto(frame, p.addr)
+                p.send(frame)
             except OSError:
                 pass
 
@@ -327,7 +343,7 @@ class PlantServer:
             frame = self.mav.statustext_encode(severity(r), r.text().encode()).pack(self.mav)
             for p in (p for p in self.ports if p.sysid in r.pair and p.addr is not None):
                 try:
-                    p.sock.sendto(frame, p.addr)
+                    p.send(frame)
                 except OSError:
                     pass
         if final:
@@ -482,5 +498,7 @@ class PlantServer:
     def close(self) -> None:
         for p in self.ports:
             p.sock.close()
+            if p.local is not None:
+                p.local.close()
         if self.truth is not None:
             self.truth.close()
