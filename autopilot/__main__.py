@@ -249,6 +249,8 @@ def run(args: argparse.Namespace) -> int:
         spin = (hil.spin_budget(hil.AUTOPILOT_SPIN) if args.spin_us is None
                 else args.spin_us * 1e-6)
         sample_gap = math.inf
+        if formation.bus is not None and hasattr(formation.bus, "spin"):
+            formation.bus.spin = spin  # the medium's records are awaited like the samples
         while not stop.requested:
             ready = hil.wait_readable(socks, 0.05, spin if sample_gap < spin else 0.0)
             wall = time.monotonic()

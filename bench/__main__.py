@@ -13,8 +13,14 @@ maximum):
   state at once with a fixed command (bench.echo_autopilot: same sockets, codec and waits, no
   laws, no Zenoh, no telemetry, no GCS): the ceiling the lockstep's MAVLink transport puts on
   the SITL's real-time factor on this machine.
+* ``transport-udp`` (not in the default set): ``transport`` over the plant's UDP ports instead of
+  the local Unix link gcs_tools launches autopilots with (comms.plant_link).
+* ``cost``: the CPU of a paper run, every process summed, as ``fixed_cpu_s`` (start-up, upload,
+  arming, report) and ``cpu_per_vehicle_step_ms``: the line through a 5 s and a 60 s run.
+* ``sweep``: ``python -m gcs_tools.sweep`` of the paper over 3 seeds, ``--jobs`` as the sweep
+  picks it: ``runs_per_hour``.
 * ``scale``: a generated formation (bench.scenarios: rows of five, ring of links) of N = 3, 10,
-  30 vehicles in the full SITL, ``--scale-duration`` s simulated.
+  30 vehicles in the full SITL, ``--scale-duration`` s simulated (keys ``scale-n3`` ...).
 * ``paper-nopin``: ``paper`` with ``mission.py --no-pin`` (the processes not pinned to CPUs,
   gcs_tools.placement); ``pinned_speedup`` = paper-nopin wall / paper wall.
 * ``paper-ins`` (not in the default set): ``paper`` with ``navigation: ins`` and the
@@ -36,6 +42,10 @@ lockstep: state sent to every answer in and the step integrated (real time: stat
 last answer); ``rss_mb``: peak resident set per process kind (VmHWM from /proc, sampled every
 0.2 s, see bench.procmon), ``cpu_s``: CPU time per kind (sum over its processes). The plant
 reports its own timing in a ``stats {json}`` line of plant.log.
+
+``--baseline DIR`` (another checkout, e.g. ``git worktree add /tmp/base 972d8d2``) runs every
+case with that tree's code too, the two trees taking turns run by run, under the same harness:
+``baseline`` holds its figures, ``versus_baseline`` each figure before, after and after/before.
 
 A benchmark, not a test: a run that fails is reported with its error and the rest goes on;
 the exit status is 0.
@@ -73,6 +83,8 @@ PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"
 MISSION = ROOT / "gcs_tools" / "mission.py"
 RUN_TIMEOUT = 900.0  # wall s for one run before it is stopped
 HOLD_TIMEOUT = 60.0  # wall s the transport case's plant waits for its stand-ins to arm
+COST_LONG = 60.0  # simulated s of the cost case's long run (its short one: a twelfth)
+SWEEP_SEEDS = 3  # runs of the sweep case
 # ``paper-ins`` (not in the default set): the paper's scenario with its vehicles navigating on
 # navigation-grade sensors (the DVL 50 m over a seabed at 100 m); ``ins_over_ideal`` = its
 # wall_s / paper's.
@@ -133,8 +145,9 @@ def lockstep_figures(stats: dict[str, Any]) -> dict[str, Any]:
 
 def _monitored(argv: list[str], cwd: Path, log: Path,
                env_extra: dict[str, str] | None = None) -> tuple[int, float, dict[str, Any]]:
-    """Run ``argv``, sampling its process tree; (exit status, wall s, per-kind figures)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT), **(env_extra or {})}
+    """Run ``argv`` in the code tree ``cwd``, sampling its process tree; (exit status, wall s,
+    per-kind figures)."""
+    env = {**os.environ, "PYTHONPATH": str(cwd), **(env_extra or {})}
     t0 = time.monotonic()
     with open(log, "w") as out, open(log.with_suffix(".err"), "w") as err:
         # Its own session (so stop_tree reaches its whole tree), dying with the bench.
@@ -157,15 +170,15 @@ def _monitored(argv: list[str], cwd: Path, log: Path,
 
 
 def sitl_run(scenario: Path, work: Path, extra: list[str] = (),
-             env: dict[str, str] | None = None) -> dict[str, Any]:
-    """One mission.py run; the plant's stats and the per-kind memory and CPU. A run whose
-    process lost its ``--ports auto`` port to another program before binding it is run again
-    (gcs_tools.sweep_task.SETUP_RETRIES times)."""
+             env: dict[str, str] | None = None, root: Path = ROOT) -> dict[str, Any]:
+    """One mission.py run of the code tree ``root``; the plant's stats and the per-kind memory
+    and CPU. A run whose process lost its ``--ports auto`` port to another program before
+    binding it is run again (gcs_tools.sweep_task.SETUP_RETRIES times)."""
     out = work / "run"
     for _ in range(SETUP_RETRIES + 1):
         code, total, kinds = _monitored(
-            [sys.executable, str(MISSION), str(scenario), "--out", str(out), "--ports", "auto",
-             "--quiet", *extra], ROOT, work / "mission.out", env)
+            [sys.executable, str(root / MISSION.relative_to(ROOT)), str(scenario), "--out",
+             str(out), "--ports", "auto", "--quiet", *extra], root, work / "mission.out", env)
         tail = (work / "mission.err").read_text()[-600:]
         if code == 0 or PORT_TAKEN not in tail:
             break
@@ -186,26 +199,26 @@ def sitl_run(scenario: Path, work: Path, extra: list[str] = (),
 
 
 def transport_run(scenario: Path, work: Path, extra: list[str] = (),
-                  link: str | None = None) -> dict[str, Any]:
+                  link: str | None = None, root: Path = ROOT) -> dict[str, Any]:
     """The plant of ``scenario`` driven by bench.echo_autopilot stand-ins (one per vehicle),
     over the stand-ins' default plant link or ``link`` (comms.plant_link)."""
     n = len(yaml.safe_load(scenario.read_text())["vehicles"])
     ports = PortAllocator()
     plant_ports = {j: ports.udp() for j in range(1, n + 1)}
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": str(root)}
     argv = [sys.executable, "-m", "plant_sim", "--scenario", str(scenario),
             "--hold-timeout", f"{HOLD_TIMEOUT:g}", "--no-medium", *extra]  # no Zenoh here
     for j, port in plant_ports.items():
         argv += ["--port", f"{j}={port}"]
     with open(work / "plant.log", "w") as log:
-        procs = [popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env,
+        procs = [popen(argv, cwd=root, stdout=log, stderr=subprocess.STDOUT, env=env,
                        start_new_session=True)]
         try:
             # The stand-ins wait for the plant (however slow its start), not the reverse.
             procs += [popen([sys.executable, "-m", "bench.echo_autopilot", "--sysid", str(j),
                              "--plant-port", str(port), "--idle", "1",
                              *(["--plant-link", link] if link else [])],
-                            cwd=ROOT, env=env, start_new_session=True)
+                            cwd=root, env=env, start_new_session=True)
                       for j, port in plant_ports.items()]
             try:
                 code = procs[0].wait(timeout=RUN_TIMEOUT)
@@ -220,9 +233,9 @@ def transport_run(scenario: Path, work: Path, extra: list[str] = (),
     return lockstep_figures(stats)
 
 
-def inprocess_run(scenario: Path, work: Path) -> dict[str, Any]:
+def inprocess_run(scenario: Path, work: Path, root: Path = ROOT) -> dict[str, Any]:
     code, total, kinds = _monitored(
-        [sys.executable, "-m", "bench.inprocess", str(scenario)], ROOT, work / "out.json")
+        [sys.executable, "-m", "bench.inprocess", str(scenario)], root, work / "out.json")
     if code != 0:
         return {"error": f"bench.inprocess exited {code}"}
     res = json.loads((work / "out.json").read_text())
@@ -279,6 +292,66 @@ def repeat(n: int, fn, *args: Any) -> dict[str, Any]:
     return summarize(runs)
 
 
+def alternate(n: int, fn, baseline: Path | None) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """``fn(root, work)`` ``n`` times on this tree, and with ``baseline`` (another checkout)
+    also ``n`` times there, baseline and this tree taking turns: (this, baseline) summaries."""
+    if baseline is None:
+        return repeat(n, fn, ROOT), None
+    this, base = [], []
+    for _ in range(n):
+        base.append(repeat(1, fn, baseline))
+        this.append(repeat(1, fn, ROOT))
+    return _merge(this), _merge(base)
+
+
+def _merge(singles: list[dict[str, Any]]) -> dict[str, Any]:
+    """One summary of single-run summaries (as :func:`summarize` over the runs)."""
+    runs = []
+    for one in singles:
+        if one.get("failed"):
+            runs += [{"error": e} for e in one.get("errors", ["failed"])]
+        else:
+            runs.append({k: v for k, v in one.items()
+                         if k not in ("runs", "failed", "wall_s_all")})
+    return summarize(runs)
+
+
+def cost_run(scenario: Path, work: Path, root: Path, short: float, long: float
+             ) -> dict[str, Any]:
+    """The CPU of a run, all its processes summed, split into a fixed part (start-up, upload,
+    arming, report) and a part per vehicle-step: two runs of ``short`` and ``long`` simulated
+    s, the line through them."""
+    figures = []
+    for duration in (short, long):
+        sub = work / f"d{duration:g}"
+        sub.mkdir()
+        res = sitl_run(scenario, sub, ["--duration", f"{duration:g}"], root=root)
+        if "error" in res:
+            return res
+        figures.append(res)
+    cpu = [sum(v for v in r["cpu_s"].values() if v is not None) for r in figures]
+    steps = [r["vehicle_steps_per_s"] * r["wall_s"] for r in figures]  # N x control steps
+    per_step = (cpu[1] - cpu[0]) / (steps[1] - steps[0])
+    return {"wall_s": figures[1]["wall_s"], "cpu_s_short": cpu[0], "cpu_s_long": cpu[1],
+            "fixed_cpu_s": cpu[0] - per_step * steps[0],
+            "cpu_per_vehicle_step_ms": per_step * 1e3}
+
+
+def sweep_run(scenario: Path, work: Path, root: Path = ROOT, seeds: int = SWEEP_SEEDS,
+              duration: float | None = None) -> dict[str, Any]:
+    """``python -m gcs_tools.sweep`` of ``scenario`` over ``seeds`` seeds, ``--jobs`` as the
+    sweep picks it: runs per wall hour."""
+    argv = [sys.executable, "-m", "gcs_tools.sweep", str(scenario), "--seeds", str(seeds),
+            "--out", str(work / "sweep")]
+    if duration is not None:
+        argv += ["--duration", f"{duration:g}"]
+    code, total, kinds = _monitored(argv, root, work / "sweep.out")
+    if code != 0:
+        return {"error": f"sweep exited {code}: {(work / 'sweep.err').read_text()[-600:]}"}
+    return {"wall_s": total, "runs_per_hour": seeds * 3600.0 / total,
+            "cpu_s": {k: v["cpu_s"] for k, v in kinds.items()}}
+
+
 def _scenario_file(data: dict[str, Any], folder: Path) -> Path:
     path = folder / f"{data['name']}.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -288,7 +361,8 @@ def _scenario_file(data: dict[str, Any], folder: Path) -> Path:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0])
     ap.add_argument("--cases",
-                    default="paper,paper-nopin,inprocess,transport,scale,realtime,codec",
+                    default="paper,paper-nopin,inprocess,transport,cost,sweep,scale,realtime,"
+                    "codec",
                     help="comma-separated cases to run (default all)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per case (default 3)")
     ap.add_argument("--scale", default="3,10,30", help="N of the scale case (default 3,10,30)")
@@ -302,6 +376,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     "cases (default the scenario's 300 s, 60 with --quick)")
     ap.add_argument("--quick", action="store_true",
                     help="1 run per case, 60 s paper mission, 10 s scale/real-time runs")
+    ap.add_argument("--baseline", type=Path, metavar="DIR",
+                    help="another checkout of the project (e.g. `git worktree add /tmp/base "
+                    "972d8d2`): every case is run there too, the two taking turns, and "
+                    "versus_baseline gives each figure before, after and their ratio")
     ap.add_argument("--out", type=Path, default=ROOT / "bench.json",
                     help="where to write the JSON too (default bench.json)")
     args = ap.parse_args(argv)
@@ -330,67 +408,85 @@ def main(argv: list[str] | None = None) -> int:
         return 143
 
 
+def _case_runs(case: str, args: argparse.Namespace, folder: Path
+               ) -> list[tuple[str, Any, dict[str, Any]]]:
+    """The runs of ``case``: (key in the result, ``fn(root, work)``, figures to add)."""
+    paper_s = args.paper_duration or float(yaml.safe_load(PAPER.read_text())["duration"])
+    paper_extra = [] if args.paper_duration is None else ["--duration", f"{paper_s:g}"]
+    paper_meta = {"vehicles": 3, "sim_s": paper_s}
+    if case == "paper" or case in PAPER_VARIANTS:
+        env, extra = PAPER_VARIANTS.get(case, ({}, []))
+        meta = {**paper_meta, **({"variant": {"env": env, "args": extra}} if env or extra
+                                 else {})}
+        return [(case, lambda r, w, e=env, x=paper_extra + extra:
+                 sitl_run(PAPER, w, x, e or None, r), meta)]
+    if case == "paper-ins":  # the paper with navigation: ins (docs/navigation.md)
+        data = yaml.safe_load(PAPER.read_text())
+        data.update(PAPER_INS)
+        src = _scenario_file(data, folder)
+        return [(case, lambda r, w: sitl_run(src, w, paper_extra, root=r), paper_meta)]
+    if case == "inprocess":
+        src = PAPER
+        if args.paper_duration is not None:
+            data = yaml.safe_load(PAPER.read_text())
+            data["duration"] = paper_s
+            src = _scenario_file(data, folder)
+        return [(case, lambda r, w: inprocess_run(src, w, r), {})]
+    if case in ("transport", "transport-udp"):  # over the stand-ins' default link, or UDP
+        link = "udp" if case == "transport-udp" else None
+        return [(case, lambda r, w: transport_run(PAPER, w, paper_extra, link, r), paper_meta)]
+    if case == "scale":
+        runs = []
+        for n in (int(x) for x in args.scale.split(",")):
+            sc = _scenario_file(formation(n, args.scale_duration), folder)
+            runs.append((f"scale-n{n}", lambda r, w, s=sc: sitl_run(s, w, root=r),
+                         {"vehicles": n}))
+        return runs
+    if case == "realtime":
+        sc = _scenario_file(formation(args.rt_vehicles, args.rt_duration, "bench-rt"), folder)
+        return [(case, lambda r, w: sitl_run(sc, w, ["--realtime"], root=r),
+                 {"vehicles": args.rt_vehicles})]
+    if case == "cost":  # 5 and 60 simulated s, or a twelfth of and the shorter paper run
+        long = min(COST_LONG, paper_s)
+        return [(case, lambda r, w: cost_run(PAPER, w, r, long / 12.0, long),
+                 {"vehicles": 3, "sim_s": [long / 12.0, long]})]
+    if case == "sweep":
+        return [(case, lambda r, w: sweep_run(PAPER, w, r, duration=args.paper_duration),
+                 {"seeds": SWEEP_SEEDS, "sim_s": paper_s})]
+    return []
+
+
 def _bench(args: argparse.Namespace) -> int:
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     result: dict[str, Any] = {"machine": machine(), "repeat": args.repeat, "cases": {}}
-    paper_s = args.paper_duration or float(yaml.safe_load(PAPER.read_text())["duration"])
-    paper_extra = [] if args.paper_duration is None else ["--duration", f"{paper_s:g}"]
+    base: dict[str, Any] = {}
+    if args.baseline is not None:
+        result["baseline"] = {"tree": str(args.baseline), "commit": _commit(args.baseline),
+                              "cases": base}
+    result["commit"] = _commit(ROOT)
     folder = Path(tempfile.mkdtemp(prefix="auv-bench-scenarios-"))
     try:
         for case in cases:
             t0 = time.monotonic()
             print(f"bench: {case} ...", file=sys.stderr, flush=True)
-            if case == "paper" or case in PAPER_VARIANTS:
-                env, extra = PAPER_VARIANTS.get(case, ({}, []))
-                res = repeat(args.repeat, lambda w, e=env, x=paper_extra + extra:
-                             sitl_run(PAPER, w, x, e or None))
-                res["vehicles"], res["sim_s"] = 3, paper_s
-                if env or extra:
-                    res["variant"] = {"env": env, "args": extra}
-            elif case == "paper-ins":  # the paper with navigation: ins (docs/navigation.md)
-                data = yaml.safe_load(PAPER.read_text())
-                data.update(PAPER_INS)
-                src = _scenario_file(data, folder)
-                res = repeat(args.repeat, lambda w, s=src: sitl_run(s, w, paper_extra))
-                res["vehicles"], res["sim_s"] = 3, paper_s
-            elif case == "inprocess":
-                src = PAPER
-                if args.paper_duration is not None:
-                    data = yaml.safe_load(PAPER.read_text())
-                    data["duration"] = paper_s
-                    src = _scenario_file(data, folder)
-                res = repeat(args.repeat, lambda w, s=src: inprocess_run(s, w))
-            elif case in ("transport", "transport-udp"):  # over the local link, or UDP
-                link = "udp" if case == "transport-udp" else None
-                res = repeat(args.repeat, lambda w, k=link: transport_run(PAPER, w, paper_extra,
-                                                                          k))
-                res["vehicles"], res["sim_s"] = 3, paper_s
-            elif case == "scale":
-                res = {}
-                for n in (int(x) for x in args.scale.split(",")):
-                    sc = _scenario_file(formation(n, args.scale_duration), folder)
-                    res[f"n{n}"] = repeat(args.repeat, lambda w, s=sc: sitl_run(s, w))
-                    res[f"n{n}"]["vehicles"] = n
-            elif case == "codec":
-                res = codec_timing()
-            elif case == "realtime":
-                sc = _scenario_file(formation(args.rt_vehicles, args.rt_duration, "bench-rt"),
-                                    folder)
-                res = repeat(args.repeat, lambda w, s=sc: sitl_run(s, w, ["--realtime"]))
-                res["vehicles"] = args.rt_vehicles
-            else:
-                res = {"error": f"unknown case {case!r}"}
-            res["case_wall_s"] = round(time.monotonic() - t0, 1)
-            result["cases"][case] = res
-        paper, floor = result["cases"].get("paper", {}), result["cases"].get("inprocess", {})
-        if paper.get("wall_s") and floor.get("wall_s"):
-            result["paper_over_inprocess"] = round(paper["wall_s"] / floor["wall_s"], 2)
-        ins = result["cases"].get("paper-ins", {})
-        if paper.get("wall_s") and ins.get("wall_s"):
-            result["ins_over_ideal"] = round(ins["wall_s"] / paper["wall_s"], 2)
-        unpinned = result["cases"].get("paper-nopin", {})
-        if paper.get("wall_s") and unpinned.get("wall_s"):
-            result["pinned_speedup"] = round(unpinned["wall_s"] / paper["wall_s"], 2)
+            if case == "codec":
+                result["cases"][case] = {**codec_timing(),
+                                         "case_wall_s": round(time.monotonic() - t0, 1)}
+                continue
+            runs = _case_runs(case, args, folder)
+            if not runs:
+                result["cases"][case] = {"error": f"unknown case {case!r}"}
+            for key, fn, meta in runs:
+                this, other = alternate(args.repeat, fn, args.baseline)
+                result["cases"][key] = {**this, **meta}
+                if other is not None:
+                    base[key] = {**other, **meta}
+            if case in result["cases"]:
+                result["cases"][case]["case_wall_s"] = round(time.monotonic() - t0, 1)
+        _ratios(result["cases"], result)
+        if base:
+            _ratios(base, result["baseline"])
+            result["versus_baseline"] = _versus(result["cases"], base)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     text = json.dumps(result, indent=1)
@@ -400,6 +496,49 @@ def _bench(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"bench: cannot write {args.out}: {e}", file=sys.stderr)
     return 0
+
+
+def _ratios(cases: dict[str, Any], into: dict[str, Any]) -> None:
+    """The ratios between cases (module docstring) into ``into``."""
+    def wall(case: str) -> float | None:
+        return cases.get(case, {}).get("wall_s")
+
+    for name, num, den in (("paper_over_inprocess", "paper", "inprocess"),
+                           ("ins_over_ideal", "paper-ins", "paper"),
+                           ("pinned_speedup", "paper-nopin", "paper")):
+        if wall(num) and wall(den):
+            into[name] = round(wall(num) / wall(den), 2)
+
+
+_VERSUS = ("wall_s", "vehicle_steps_per_s", "cycle_median_us", "missed_fraction",
+           "fixed_cpu_s", "cpu_per_vehicle_step_ms", "runs_per_hour")
+
+
+def _versus(this: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
+    """Per case and figure: (baseline, this, this / baseline)."""
+    out: dict[str, Any] = {}
+    for key, b in base.items():
+        t = this.get(key, {})
+        row = {}
+        for fig in _VERSUS:
+            if isinstance(b.get(fig), int | float) and isinstance(t.get(fig), int | float):
+                row[fig] = [b[fig], t[fig], round(t[fig] / b[fig], 3) if b[fig] else None]
+        cpu_b, cpu_t = b.get("cpu_s"), t.get("cpu_s")
+        if isinstance(cpu_b, dict) and isinstance(cpu_t, dict):
+            sb = sum(v for v in cpu_b.values() if v)
+            st = sum(v for v in cpu_t.values() if v)
+            row["cpu_s_all"] = [round(sb, 2), round(st, 2), round(st / sb, 3) if sb else None]
+        out[key] = row
+    return out
+
+
+def _commit(tree: Path) -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
 
 
 if __name__ == "__main__":

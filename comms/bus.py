@@ -64,6 +64,7 @@ not survive os.fork: start other processes with subprocess or the spawn start me
 from __future__ import annotations
 
 import json
+import os
 import re
 import threading
 import time
@@ -161,6 +162,26 @@ def check_fleet(fleet: str) -> None:
                          " (it is one Zenoh key chunk)")
 
 
+def wait_event(event: threading.Event, timeout: float, spin: float) -> bool:
+    """``event.wait(timeout)``, but first polled for up to ``spin`` s, yielding the CPU between
+    polls (``sched_yield`` releases the GIL, so Zenoh's thread can run the callback that sets
+    it): a data hop that comes within the budget then costs no sleep and wake-up of the
+    waiting thread (comms.hil.wait_readable does the same for sockets)."""
+    if spin > 0.0 and not event.is_set():
+        clock = time.perf_counter
+        end = clock() + min(spin, timeout)
+        while not event.is_set():
+            if clock() >= end:
+                timeout -= spin
+                break
+            os.sched_yield()
+        else:
+            return True
+        if timeout <= 0.0:
+            return event.is_set()
+    return event.wait(timeout)
+
+
 class MediumBus:
     """The medium's Zenoh side (plant_sim.medium_link): every vehicle's packets in, each
     receiver's records out. Threading as :class:`FormationBus`: the packets wait in a ring
@@ -179,6 +200,7 @@ class MediumBus:
         self._pubs: dict[int, zenoh.Publisher] = {}
         self._inbox: deque[tuple[int, bytes]] = deque(maxlen=maxlen)
         self._arrived = threading.Event()
+        self.spin = 0.0  # wall s :meth:`wait` polls before it blocks (the plant's budget)
         self.bad_keys = 0
 
     def open(self) -> MediumBus:
@@ -226,8 +248,9 @@ class MediumBus:
         return FormationBus._take(self._inbox)
 
     def wait(self, timeout: float) -> bool:
-        """Block until a packet arrived since the last drain, at most ``timeout`` wall s."""
-        return self._arrived.wait(timeout)
+        """Block until a packet arrived since the last drain, at most ``timeout`` wall s
+        (polled, yielding, for the first ``spin`` s: :func:`wait_event`)."""
+        return wait_event(self._arrived, timeout, self.spin)
 
     def send(self, receiver: int, batch: bytes) -> None:
         """One step's records to ``receiver``."""
@@ -259,6 +282,7 @@ class FormationBus:
         self._rx: zenoh.Subscriber | None = None  # the medium's records to this vehicle
         self._records: deque[bytes] = deque(maxlen=maxlen)
         self._records_in = threading.Event()
+        self.spin = 0.0  # wall s :meth:`wait` polls before it blocks (the autopilot's budget)
         self._gamma_payload = encode_gamma_row({})  # replaced whole, read by the Zenoh thread
         self.bad_rows = 0  # linkage-row replies that did not decode
         self._plan_payload: bytes | None = None  # this vehicle's plan (None: no mission)
@@ -450,8 +474,9 @@ class FormationBus:
         return self._take(self._records)
 
     def wait(self, timeout: float) -> bool:
-        """Block until a batch arrived since the last drain, at most ``timeout`` wall s."""
-        return self._records_in.wait(timeout)
+        """Block until a batch arrived since the last drain, at most ``timeout`` wall s
+        (polled, yielding, for the first ``spin`` s: :func:`wait_event`)."""
+        return wait_event(self._records_in, timeout, self.spin)
 
     def drain_events(self) -> list[LivelinessEvent]:
         """Every liveliness change of the neighbours since the last call."""

@@ -173,6 +173,7 @@ def open_medium(server: PlantServer, sc, args: argparse.Namespace, log: logging.
     auth = load_auth(args.zenoh_auth, MEDIUM, args.fleet) if args.zenoh_auth else None
     bus = MediumBus(args.fleet, sc.ids, listen=args.zenoh_listen, connect=args.zenoh_connect,
                     router=args.zenoh_router, auth=auth).open()
+    bus.spin = server.spin  # the announced packets are awaited like the answers
     server.medium = MediumLink(server.world, sc.comms, bus, log)
     log.info("medium up: fleet %s, %d vehicles%s", args.fleet, len(sc.ids),
              ", access control on" if auth is not None else "")

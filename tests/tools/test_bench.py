@@ -201,3 +201,29 @@ def test_codec_case_times_both_codecs():
     res = codec_timing()
     assert set(res) == {"encode_us", "decode_us", "pymavlink_encode_us", "pymavlink_decode_us"}
     assert all(isinstance(v, float) and 0.0 < v < 1e4 for v in res.values()), res
+
+
+def test_bench_against_a_baseline_tree_and_the_cost_of_a_run(tmp_path):
+    """--baseline runs every case in another checkout too, taking turns (here this same tree,
+    so both sides must give figures of the same kind), and the cost case splits a run's CPU
+    into a fixed part and a part per vehicle-step from two runs of different lengths."""
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "--repeat", "1", "--paper-duration", "12", "--cases",
+         "cost,transport", "--baseline", str(ROOT), "--out", str(out)], cwd=ROOT,
+        capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)
+    for side in (printed["cases"], printed["baseline"]["cases"]):
+        cost = side["cost"]
+        assert cost["failed"] == 0, cost
+        assert cost["sim_s"] == [1.0, 12.0]
+        assert cost["cpu_s_long"] > cost["cpu_s_short"] > 0.0
+        assert 0.0 < cost["fixed_cpu_s"] < cost["cpu_s_short"]
+        assert 0.0 < cost["cpu_per_vehicle_step_ms"] < 10.0
+        assert side["transport"]["failed"] == 0 and side["transport"]["wall_s"] > 0.0
+    versus = printed["versus_baseline"]
+    for key in ("cost", "transport"):
+        before, after, ratio = versus[key]["wall_s"]
+        assert ratio == pytest.approx(after / before, abs=1e-3)
+    assert versus["cost"]["fixed_cpu_s"][0] == printed["baseline"]["cases"]["cost"]["fixed_cpu_s"]
