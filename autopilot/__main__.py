@@ -33,7 +33,7 @@ from autopilot.ins import Ins, ins_for
 from autopilot.mission_store import MissionServer
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
-from comms import hil, plant_link, safety_text
+from comms import busy_wait, hil, plant_link, safety_text
 from comms.config import ConfigError
 from comms.mavudp import load_signing_key
 from comms.plant_link import AutopilotEndpoint
@@ -130,8 +130,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     "first; 0 keeps the caller's priority")
     ap.add_argument("--spin-us", type=float, metavar="US",
                     help="busy-wait up to US microseconds for the next sensor sample before "
-                    "blocking, while samples come that fast (lockstep at speed; comms/hil.py); "
-                    f"default ${hil.SPIN_ENV} or {hil.AUTOPILOT_SPIN * 1e6:g}, 0 = never (what "
+                    "blocking, while samples come that fast (lockstep at speed; "
+                    f"comms/busy_wait.py); default ${busy_wait.SPIN_ENV} or "
+                    f"{busy_wait.AUTOPILOT_SPIN * 1e6:g}, 0 = never (what "
                     "mission.py passes to an autopilot that shares the plant's CPU)")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
@@ -244,15 +245,15 @@ def run(args: argparse.Namespace) -> int:
         plant_seen = False
         last_sample: float | None = None  # wall time of the newest sensor sample
         socks = [plant, gcs_sock]
-        # Busy-wait (comms.hil.wait_readable) only while samples come faster than the budget:
+        # Busy-wait (comms.busy_wait) only while samples come faster than the budget:
         # in lockstep at speed, never in real time.
-        spin = (hil.spin_budget(hil.AUTOPILOT_SPIN) if args.spin_us is None
-                else args.spin_us * 1e-6)
+        spin = busy_wait.budget(busy_wait.AUTOPILOT_SPIN,
+                                None if args.spin_us is None else args.spin_us * 1e-6)
         sample_gap = math.inf
         if formation.bus is not None and hasattr(formation.bus, "spin"):
             formation.bus.spin = spin  # the medium's records are awaited like the samples
         while not stop.requested:
-            ready = hil.wait_readable(socks, 0.05, spin if sample_gap < spin else 0.0)
+            ready = busy_wait.wait_readable(socks, 0.05, spin if sample_gap < spin else 0.0)
             wall = time.monotonic()
             if plant in ready and _serve_plant(plant, mav, framer, assembler, vehicle, ins):
                 plant_seen = True

@@ -26,7 +26,7 @@ maximum):
 * ``paper-ins`` (not in the default set): ``paper`` with ``navigation: ins`` and the
   navigation-grade preset; ``ins_over_ideal`` = its wall / paper's.
 * ``paper-spin`` and ``paper-nospin`` (not in the default set): ``paper`` with
-  ``SITL_SPIN_US=1000`` (every process busy-waits up to 1 ms, comms.hil.wait_readable) and
+  ``SITL_SPIN_US=1000`` (every process busy-waits up to 1 ms, comms.busy_wait) and
   with ``SITL_SPIN_US=0`` (none does; by default the plant up to 1 ms, the autopilots as
   gcs_tools.placement sets them: 0 beside the plant, 1 ms elsewhere in a small fleet).
 * ``realtime``: N = 30 in real-time mode (``--realtime``, 100 Hz) for ``--rt-duration`` s:
@@ -73,7 +73,7 @@ import yaml
 from bench.codec import codec_timing
 from bench.procmon import ProcessMonitor
 from bench.scenarios import formation
-from comms.hil import SPIN_ENV
+from comms.busy_wait import SPIN_ENV
 from gcs_tools.ports import PortAllocator
 from gcs_tools.processes import Terminated, popen, sigterm_raises, stop_tree
 from gcs_tools.sweep_task import PORT_TAKEN, SETUP_RETRIES

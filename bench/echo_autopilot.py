@@ -18,7 +18,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from comms import hil
+from comms import busy_wait, hil
 from comms.plant_link import KINDS, UNIX_AVAILABLE, AutopilotEndpoint
 
 THRUST = 0.5  # the fixed command: half thrust, fins centred
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     heard: float | None = None  # the idle timer runs once the plant has spoken
     while not stop:
-        if not hil.wait_readable([sock], 0.1):
+        if not busy_wait.wait_readable([sock], 0.1):
             now = time.monotonic()
             if (now - started > STARTUP_TIMEOUT) if heard is None else (now - heard > args.idle):
                 break

@@ -64,7 +64,6 @@ not survive os.fork: start other processes with subprocess or the spawn start me
 from __future__ import annotations
 
 import json
-import os
 import re
 import threading
 import time
@@ -75,6 +74,7 @@ from types import TracebackType
 
 import zenoh
 
+from comms.busy_wait import wait_event
 from comms.payload import decode_gamma_row, decode_plan, encode_gamma_row, encode_plan
 from comms.zenoh_auth import Auth, tls_endpoints
 
@@ -162,26 +162,6 @@ def check_fleet(fleet: str) -> None:
                          " (it is one Zenoh key chunk)")
 
 
-def wait_event(event: threading.Event, timeout: float, spin: float) -> bool:
-    """``event.wait(timeout)``, but first polled for up to ``spin`` s, yielding the CPU between
-    polls (``sched_yield`` releases the GIL, so Zenoh's thread can run the callback that sets
-    it): a data hop that comes within the budget then costs no sleep and wake-up of the
-    waiting thread (comms.hil.wait_readable does the same for sockets)."""
-    if spin > 0.0 and not event.is_set():
-        clock = time.perf_counter
-        end = clock() + min(spin, timeout)
-        while not event.is_set():
-            if clock() >= end:
-                timeout -= spin
-                break
-            os.sched_yield()
-        else:
-            return True
-        if timeout <= 0.0:
-            return event.is_set()
-    return event.wait(timeout)
-
-
 class MediumBus:
     """The medium's Zenoh side (plant_sim.medium_link): every vehicle's packets in, each
     receiver's records out. Threading as :class:`FormationBus`: the packets wait in a ring
@@ -249,7 +229,7 @@ class MediumBus:
 
     def wait(self, timeout: float) -> bool:
         """Block until a packet arrived since the last drain, at most ``timeout`` wall s
-        (polled, yielding, for the first ``spin`` s: :func:`wait_event`)."""
+        (polled, yielding, for the first ``spin`` s: comms.busy_wait)."""
         return wait_event(self._arrived, timeout, self.spin)
 
     def send(self, receiver: int, batch: bytes) -> None:
@@ -475,7 +455,7 @@ class FormationBus:
 
     def wait(self, timeout: float) -> bool:
         """Block until a batch arrived since the last drain, at most ``timeout`` wall s
-        (polled, yielding, for the first ``spin`` s: :func:`wait_event`)."""
+        (polled, yielding, for the first ``spin`` s: comms.busy_wait)."""
         return wait_event(self._records_in, timeout, self.spin)
 
     def drain_events(self) -> list[LivelinessEvent]:

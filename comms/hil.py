@@ -39,28 +39,13 @@ signed frames, garbage, partial frames) takes pymavlink's robust parser
 (:func:`new_mavlink`): :func:`unframe` accepts a datagram only if it is nothing but whole,
 valid, unsigned frames of the hot messages, and returns None otherwise.
 
-Waiting (:func:`wait_readable`). In lockstep each process sleeps and is woken several times a
-control period; a blocking wait costs CPU per wake-up, and code run after a CPU has idled runs
-slower. A waiter may therefore first poll for up to ``spin`` s, yielding the CPU between polls
-(``sched_yield``: a runnable process on the same CPU goes first), then block; callers spin only
-while answers are expected within that budget (lockstep), never in real-time mode. The plant
-spins up to ``PLANT_SPIN`` while it waits for the answers, the autopilots up to
-``AUTOPILOT_SPIN`` for the next sample, each only while the last wait ended within its budget.
-``mission.py`` sets each autopilot's budget from its CPU layout (``autopilot --spin-us``,
-gcs_tools/placement.py). ``SITL_SPIN_US`` in the environment sets one budget (microseconds)
-for every process instead; 0 turns spinning off (gcs_tools.sweep does so when it runs several
-missions at once). The measurements behind these defaults: bench/README.md, "Why the code is
-shaped this way".
+Waiting for the datagrams: comms.busy_wait.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import select
-import socket
 import struct
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -73,9 +58,6 @@ PLANT_COMPID = 1
 AUTOPILOT_COMPID = 1
 
 ARMED_AUTO = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED | mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
-SPIN_ENV = "SITL_SPIN_US"
-PLANT_SPIN = 1e-3  # s of yielding busy wait before blocking, by default (module docstring)
-AUTOPILOT_SPIN = 0.5e-3
 _IMU_FIELDS = 0b111111  # xacc..zgyro updated
 
 
@@ -340,39 +322,3 @@ def parse_held(text: str) -> list[int] | None:
     except ValueError:
         return None
     return ids
-
-
-def spin_budget(default: float) -> float:
-    """The busy-wait budget in s: ``SITL_SPIN_US`` microseconds if set, else ``default``."""
-    raw = os.environ.get(SPIN_ENV)
-    if raw is None:
-        return default
-    try:
-        value = float(raw) * 1e-6
-    except ValueError:
-        return default
-    return value if math.isfinite(value) and value > 0.0 else 0.0
-
-
-def wait_readable(socks: Sequence[socket.socket], timeout: float,
-                  spin: float = 0.0) -> list[socket.socket]:
-    """The sockets with data within ``timeout`` s: polled (yielding) for up to ``spin`` s first,
-    then a blocking select() for the rest. [] on timeout or a signal."""
-    try:
-        if spin > 0.0:
-            clock = time.perf_counter
-            end = clock() + min(spin, timeout)
-            while True:
-                ready = select.select(socks, (), (), 0.0)[0]
-                if ready:
-                    return ready
-                now = clock()
-                if now >= end:
-                    timeout -= spin
-                    break
-                os.sched_yield()
-            if timeout <= 0.0:
-                return []
-        return select.select(socks, (), (), timeout)[0]
-    except InterruptedError:
-        return []

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
-from comms import hil
+from comms import busy_wait
 from comms.plant_link import UNIX_AVAILABLE
 from gcs_tools import placement
 from gcs_tools.ports import LOOPBACK, VehiclePorts
@@ -169,6 +169,6 @@ class CpuPinning:
 def autopilot_spin_flag(spin: float | None) -> list[str]:
     """``--spin-us`` for an autopilot's command line, unless the user set $SITL_SPIN_US (their
     one budget for every process) or the run is not pinned."""
-    if spin is None or hil.SPIN_ENV in os.environ:
+    if spin is None or busy_wait.SPIN_ENV in os.environ:
         return []
     return ["--spin-us", f"{spin * 1e6:g}"]

@@ -18,7 +18,8 @@ so an autopilot beside it blocks instead: two pollers on one CPU only hand it to
 every poll, and the plant's datagram wakes the autopilot on that same CPU. While no other CPU
 hosts more than two autopilots, those poll up to ``SMALL_FLEET_SPIN`` = 1 ms: an autopilot that
 blocks after one long cycle (a 10 Hz broadcast or telemetry step) is woken slowly on the next.
-Bigger fleets keep the default (``None``: comms.hil.AUTOPILOT_SPIN), which was faster for them.
+Bigger fleets keep the default (``None``: comms.busy_wait.AUTOPILOT_SPIN), which was faster for
+them.
 
 Pinning is for a machine that runs one SITL: ``gcs_tools.sweep`` turns it off for parallel
 runs (``mission.py --no-pin``), which the scheduler then spreads over the CPUs. Two runs started

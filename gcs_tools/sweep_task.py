@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from comms.hil import SPIN_ENV
+from comms import busy_wait
 from gcs_tools.launch import REPO_ROOT, child_env
 
 MISSION = REPO_ROOT / "gcs_tools" / "mission.py"
@@ -216,9 +216,10 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     env = {**os.environ, **child_env(), "PYTHONUNBUFFERED": "1"}
     extra = list(job["extra"])
     if job["parallel"]:
-        # Other runs share the machine: a busy-waiting process (comms.hil.wait_readable) takes
+        # Other runs share the machine: a busy-waiting process (comms.busy_wait) takes
         # the CPU they need, and each run would pin its plant to the same CPU.
-        env.setdefault(SPIN_ENV, "0")
+        for name, value in busy_wait.OFF.items():
+            env.setdefault(name, value)
         extra.append("--no-pin")
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix=f"sweep-{tag}-", dir=base) as tmp:

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from comms import hil, navlink, plant_link
+from comms import busy_wait, hil, navlink, plant_link
 from comms.mavudp import is_bad, parse_datagram
 from comms.plant_link import plant_local_socket
 from plant_sim.medium_link import MediumLink
@@ -125,8 +125,8 @@ class PlantServer:
         self.lateness: list[float] = []  # real time: cycle start minus its scheduled time, s
         self.missed_deadlines = 0
         self._missing: set[int] = set()  # lockstep: ports that have not answered this step
-        # Lockstep only: there the answers are quick (comms.hil.wait_readable).
-        self.spin = 0.0 if realtime else hil.spin_budget(hil.PLANT_SPIN)
+        # Lockstep only: there the answers are quick (comms.busy_wait).
+        self.spin = busy_wait.budget(busy_wait.PLANT_SPIN, realtime=realtime)
         self.medium: MediumLink | None = None  # the acoustic medium (plant_sim.medium_link)
 
     @property
@@ -173,12 +173,12 @@ class PlantServer:
 
     def _receive(self, timeout: float, spin: float = 0.0) -> None:
         """Wait up to ``timeout`` wall s for datagrams (busy-waiting ``spin`` s of it first, see
-        comms.hil.wait_readable) and take in every one waiting."""
+        comms.busy_wait) and take in every one waiting."""
         # select() rather than epoll/poll: microsecond timeouts (the others round up to whole
         # milliseconds), which the real-time mode's deadlines need.
         missing = self._missing
         waiting = bool(missing)  # for answers (lockstep, real time), not while held at t = 0
-        for sock in hil.wait_readable(self._socks, timeout, spin):
+        for sock in busy_wait.wait_readable(self._socks, timeout, spin):
             p = self._by_sock[sock]
             for _ in range(MAX_DATAGRAMS_PER_SOCKET):
                 try:

@@ -27,14 +27,17 @@ import os
 
 import pytest
 
+from comms import busy_wait
+
 # Every process of the suite is single-threaded numerics: OpenBLAS's thread pool only costs
 # start-up CPU (~0.13 s per process here), and the suite starts hundreds of processes.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # make test runs three missions at once on two CPUs: a process that busy-waits for its answer
-# (comms.hil.wait_readable) takes the CPU the process it waits for needs. Off, as
+# (comms.busy_wait) takes the CPU the process it waits for needs. Off, as
 # gcs_tools.sweep turns it off for parallel runs (three concurrent 60 s paper runs here: 28
 # CPU-s against 31-33 with the default budgets, alternated).
-os.environ.setdefault("SITL_SPIN_US", "0")
+for _name, _value in busy_wait.OFF.items():
+    os.environ.setdefault(_name, _value)
 
 E2E_TIMEOUT = 600.0
 

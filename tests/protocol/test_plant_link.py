@@ -8,7 +8,7 @@ import socket
 
 import pytest
 
-from comms import hil
+from comms import busy_wait, hil
 from comms.plant_link import (
     UNIX_AVAILABLE,
     AutopilotEndpoint,
@@ -37,12 +37,12 @@ def test_the_unix_endpoint_connects_once_the_plant_is_up_and_datagrams_keep_thei
             assert ap.connect()
             ap.sock.send(b"one")
             ap.sock.send(b"two")
-            hil.wait_readable([plant], 2.0)
+            busy_wait.wait_readable([plant], 2.0)
             first, addr = plant.recvfrom(100)
             second, _ = plant.recvfrom(100)
             assert (first, second) == (b"one", b"two")
             plant.sendto(b"state", addr)  # the plant answers the address it heard
-            assert hil.wait_readable([ap.sock], 2.0)
+            assert busy_wait.wait_readable([ap.sock], 2.0)
             assert ap.sock.recv(100) == b"state"
             assert describe(addr) == "unix (local link)"
             # A second plant on this host cannot take the same name: it runs UDP only.
@@ -89,7 +89,7 @@ def test_the_plant_answers_on_the_socket_it_heard_the_vehicle_on():
         for ep in (unix, udp):
             got = b""
             for _ in range(5):  # the origin first, then the state
-                if not hil.wait_readable([ep.sock], 2.0):
+                if not busy_wait.wait_readable([ep.sock], 2.0):
                     break
                 got = ep.sock.recv(65535)
                 if hil.decode_sensors(hil.split_count(got, hil.RX_COUNT)[1]) is not None:
