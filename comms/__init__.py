@@ -1,6 +1,8 @@
 """Transport between the processes, and the data that crosses it.
 
 - :mod:`comms.hil`: the plant <-> autopilot MAVLink messages (sensors, actuators, clock);
+- :mod:`comms.plant_link`: that link's sockets (UDP, or Unix datagrams on one host);
+- :mod:`comms.busy_wait`: the busy-wait budgets and the yielding polls before a blocking wait;
 - :mod:`comms.safety_text`: the plant's separation reports as STATUSTEXT texts;
 - :mod:`comms.navlink`: the navigation sensors' messages of ``navigation: ins``;
 - :mod:`comms.mavframe`, :mod:`comms.mavudp`: MAVLink 2 framing and UDP helpers, signing;
