@@ -34,9 +34,9 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import identity
-from autopilot.mission_plan import SPEED_NO_CHANGE, MissionPlan, speed_at
+from autopilot.arming import speed_problem
+from autopilot.mission_plan import SPEED_NO_CHANGE
 from comms.flight_modes import FlightMode, ModeRefusal, requested_mode, split_custom_mode
-from laws.linkage import validate_speed
 
 M = mavlink2
 Result = tuple[int, str | None]
@@ -52,10 +52,9 @@ def message_name(msg_id: int) -> str:
 
 class ClientRequests:
     """Vehicle mixin: the commands and messages of the table above. It uses the vehicle's
-    state (``params``, ``gcs``, ``plan``, ``path``, ``tracker``, ``auto``, ``armed``,
-    ``formation``, the mission-speed fields), its ``_start``, ``_refresh`` and ``status``
-    (autopilot.vehicle) and its ``_request_message`` and ``_mission_current``
-    (autopilot.telemetry_sender)."""
+    state (``params``, ``gcs``, ``mission``, ``control``, ``auto``, ``armed``), its ``start``,
+    ``refresh``, ``update_mission_speed`` and ``status`` (autopilot.vehicle) and its
+    ``request_message`` and ``mission_current`` (autopilot.telemetry_sender)."""
 
     def client_command(self, cmd: int, prm: tuple[float, ...]) -> Result | None:
         """The result of a command this mixin handles, None for the vehicle's own."""
@@ -67,7 +66,7 @@ class ClientRequests:
                 return M.MAV_RESULT_DENIED, "capabilities request: param1 must be 1"
             return self._send_identity(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         if cmd == M.MAV_CMD_GET_HOME_POSITION:
-            return self._request_message(M.MAVLINK_MSG_ID_HOME_POSITION)
+            return self.request_message(M.MAVLINK_MSG_ID_HOME_POSITION)
         if cmd == M.MAV_CMD_DO_SET_MODE:
             return self.set_mode(_param(prm, 0), _param(prm, 1), _param(prm, 2))
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
@@ -98,7 +97,7 @@ class ClientRequests:
         if mode is FlightMode.MISSION:
             if self.auto:
                 return M.MAV_RESULT_ACCEPTED, None  # flying the mission already: no restart
-            return self._start()
+            return self.start()
         self.auto = False
         return M.MAV_RESULT_ACCEPTED, "mode MANUAL"
 
@@ -109,64 +108,30 @@ class ClientRequests:
                                          "(type 0 or 1, speed in m/s)")
         if speed == SPEED_NO_CHANGE:
             return M.MAV_RESULT_ACCEPTED, None
-        p = self.params
-        try:
-            validate_speed(speed, p["FORM_A"], p["VEH_UMIN"], p["VEH_UMAX"],
-                           linked=bool(p.gamma_row()))
-        except ValueError as e:
-            return M.MAV_RESULT_DENIED, f"Speed change refused: {e}"
-        reason = p.set("FORM_UD", speed)
+        problem = speed_problem(self.params, speed)
+        if problem is not None:
+            return M.MAV_RESULT_DENIED, f"Speed change refused: {problem}"
+        reason = self.params.set("FORM_UD", speed)
         if reason is not None:
             return M.MAV_RESULT_DENIED, f"Speed change refused: {reason}"
-        self.mission_speed = None  # the command holds until the next speed item is reached
-        self._refresh()
+        self.mission.speed = None  # the command holds until the next speed item is reached
+        self.refresh()
         if self.gcs is not None:
             self.gcs.announce_param("FORM_UD")
         return M.MAV_RESULT_ACCEPTED, f"FORM_UD = {speed:g} m/s"
 
-    def mission_speed_problem(self, plan: MissionPlan | None) -> str | None:
-        """Why a DO_CHANGE_SPEED of ``plan`` breaks (3.50) with the parameters now, or None."""
-        if plan is None:
-            return None
-        p = self.params
-        for k, speed in plan.speeds:
-            try:
-                validate_speed(speed, p["FORM_A"], p["VEH_UMIN"], p["VEH_UMAX"],
-                               linked=bool(p.gamma_row()))
-            except ValueError as e:
-                return f"mission speed for segment {k}: {e}"
-        return None
-
-    def update_mission_speed(self, xi: float) -> None:
-        """Apply the mission's u_d at reference position ``xi`` (called once it passes the next
-        threshold, and at a start or a jump)."""
-        thresholds, speeds = self._speed_table
-        xi = max(xi, self._speed_floor)
-        speed = speed_at(thresholds, speeds, xi)
-        i = next((n for n, s in enumerate(thresholds) if s > xi), None)
-        self.next_speed_xi = thresholds[i] if i is not None else math.inf
-        if speed is not None and speed != self.mission_speed:
-            self.mission_speed = speed
-            p = self.params
-            self.formation.configure(p.gamma_row(), speed, p["FORM_A"])
-            self.status(f"u_d = {speed:g} m/s (mission)")
-
     # ------------------------------------------------------------------ current item
     def set_current(self, seq_f: float) -> Result:
-        if self.plan is None or self.path is None:
-            return M.MAV_RESULT_DENIED, "Set current refused: no mission"
-        seq = int(seq_f) if math.isfinite(seq_f) and seq_f == int(seq_f) else -1
-        k = self.plan.segment_of_seq(seq)
-        if k is None:
-            return M.MAV_RESULT_DENIED, (f"Set current refused: item {seq_f:g} not in "
-                                         f"0..{self.plan.n_items - 1}")
-        self.start_segment = k
-        self._speed_floor = self.path.segments[k].s_start if k > 0 else -math.inf
-        if self.tracker is not None and self.auto:
-            self.tracker.reset(k)
+        k = self.mission.set_current(seq_f)
+        if isinstance(k, str):
+            return M.MAV_RESULT_DENIED, f"Set current refused: {k}"
+        tracker = self.control.tracker
+        if tracker is not None and self.auto:
+            tracker.reset(k)
             self.update_mission_speed(-math.inf)
         if self.gcs is not None:
-            self.gcs.broadcast(self._mission_current())
+            self.gcs.broadcast(self.mission_current())
+        seq = int(seq_f)
         return M.MAV_RESULT_ACCEPTED, f"Current item {seq}: segment {k}"
 
     # ------------------------------------------------------------------ identity

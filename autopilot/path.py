@@ -52,6 +52,18 @@ class PathState:
         a = self.R_pb[0]
         return a[0] * u + a[1] * v + a[2] * w
 
+    def path_rates(self, u: float, v: float, w: float) -> tuple[float, float]:
+        """(rate of the reference's path parameter xi, m/s; turn rate of the path frame omega_p,
+        rad/s) for body velocity (u, v, w) m/s. On a straight line the reference moves with the
+        vehicle's own along-path speed x_dot (3.3a) and the frame does not turn."""
+        a = self.R_pb[0]
+        return a[0] * u + a[1] * v + a[2] * w, 0.0
+
+    def own_speed(self, u_c: float, u_c_dot: float) -> tuple[float, float]:
+        """The reference's commanded speed (m/s) and its rate (m/s^2) as this vehicle's: on a
+        straight line every vehicle's path is the reference's, so they are the same."""
+        return u_c, u_c_dot
+
 
 class PathTracker:
     """Tracks the active segment of one vehicle and computes its path-relative state.

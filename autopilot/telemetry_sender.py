@@ -27,9 +27,8 @@ Result = tuple[int, str | None]
 
 class TelemetrySender:
     """Vehicle mixin: the messages above. It reads the vehicle's state (``gcs``, ``nav``, ``t``,
-    ``origin``, ``streams``, ``mode_flags``, ``armed``, ``auto``, ``items``, ``plan``, ``path``,
-    ``tracker``, ``start_segment``, ``pstate``, ``last_out``, ``u_c``, ``formation``, ``ocean``)
-    and uses ``interval_refusal`` (autopilot.client_requests)."""
+    ``origin``, ``streams``, ``mode_flags``, ``armed``, ``auto``, ``mission``, ``control``,
+    ``formation``) and uses ``interval_refusal`` (autopilot.client_requests)."""
 
     def stream_command(self, cmd: int, prm: tuple[float, ...]) -> Result | None:
         """The result of SET_MESSAGE_INTERVAL / REQUEST_MESSAGE, None for other commands."""
@@ -46,7 +45,7 @@ class TelemetrySender:
             msg_id = _whole(_param(prm, 0), 0, 2**24 - 1)
             if msg_id is None:
                 return M.MAV_RESULT_DENIED, f"request refused: message id {_param(prm, 0)}"
-            return self._request_message(msg_id)
+            return self.request_message(msg_id)
         return None
 
     def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
@@ -58,11 +57,12 @@ class TelemetrySender:
         assert self.gcs is not None
         return tm.sys_status(self.gcs.mav, self.nav is not None, self.gcs.bad_packets)
 
-    def _mission_current(self) -> mavlink2.MAVLink_message:
+    def mission_current(self) -> mavlink2.MAVLink_message:
         assert self.gcs is not None
-        seg = self.tracker.k if self.tracker is not None and self.auto else self.start_segment
-        seq = self.plan.seq_of_waypoint(seg + 1) if self.plan is not None else seg + 1
-        return tm.mission_current(self.gcs.mav, seq, len(self.items), self.auto)
+        mission, tracker = self.mission, self.control.tracker
+        seg = tracker.k if tracker is not None and self.auto else mission.start_segment
+        return tm.mission_current(self.gcs.mav, mission.current_seq(seg), len(mission.items),
+                                  self.auto)
 
     def greeting(self) -> list[mavlink2.MAVLink_message]:
         """GcsLink: a new ground station gets a HEARTBEAT at once (it need not wait for the
@@ -72,7 +72,7 @@ class TelemetrySender:
             return []
         return [self.heartbeat(), *(self._origin_messages() if self.origin is not None else ())]
 
-    def _send_origin(self) -> None:
+    def send_origin(self) -> None:
         if self.gcs is None or self.origin is None:
             return
         for msg in self._origin_messages():
@@ -82,7 +82,7 @@ class TelemetrySender:
         assert self.gcs is not None and self.origin is not None
         return tm.origin_messages(self.gcs.mav, self.origin)
 
-    def _request_message(self, msg_id: int) -> Result:
+    def request_message(self, msg_id: int) -> Result:
         if self.gcs is None:
             return M.MAV_RESULT_TEMPORARILY_REJECTED, None
         if msg_id in (M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_HOME_POSITION):
@@ -94,7 +94,7 @@ class TelemetrySender:
         elif msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             msgs = [self.sys_status()]
         elif msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            msgs = [self._mission_current()]
+            msgs = [self.mission_current()]
         else:
             msgs = self._stream(msg_id)
             if not msgs:
@@ -129,13 +129,14 @@ class TelemetrySender:
         if msgs is not None:
             return msgs
         if sid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return [self._mission_current()]
-        ps, out = self.pstate, self.last_out
+            return [self.mission_current()]
+        control = self.control
+        ps, out = control.pstate, control.last_out
         if ps is None or out is None:
             return []
-        return tm.control_stream(sid, self.t, nav, ps, out, self.path, self.u_c,
+        return tm.control_stream(sid, self.t, nav, ps, out, self.mission.path, control.u_c,
                                  self.formation.error, self.formation.link_summary,
-                                 self.ocean.telemetry())
+                                 control.current_compensation.telemetry())
 
 
 def _whole(x: float, lo: int, hi: int) -> int | None:

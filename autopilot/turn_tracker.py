@@ -4,7 +4,9 @@ Same interface as :class:`autopilot.path.PathTracker` (``update`` -> a PathState
 ``k``, ``reset``), so the control step does not change; its :class:`TurnState` adds what an arc
 needs: the speed factor kappa_j = R_j / R of (TURN-2) that scales the commanded speed, and the
 turn rate of the path frame per unit of along-curve speed, sign / rho, so that
-omega_p = sign x_dot / rho for laws.cross_track. ``k`` is the segment of the waypoint path
+omega_p = sign x_dot / rho for laws.cross_track. Both states say how their path parameter moves
+(``path_rates``) and what the reference's commanded speed is for this vehicle (``own_speed``), so
+the control step needs no test for the kind of path. ``k`` is the segment of the waypoint path
 (MISSION_CURRENT, NAV_CONTROLLER_OUTPUT): on an arc, the incoming segment until the arc's middle,
 where the corner's waypoint counts as reached, then the outgoing one.
 """
@@ -26,6 +28,20 @@ class TurnState(PathState):
 
     kappa: float = 1.0
     turn_rate_per_speed: float = 0.0
+
+    def path_rates(self, u: float, v: float, w: float) -> tuple[float, float]:
+        """(rate of the reference's path parameter, omega_p) for body velocity (u, v, w): on an
+        arc the reference's arc is 1 / kappa times this vehicle's (TURN-2), so it moves at
+        x_dot / kappa, and the frame turns at sign x_dot / rho."""
+        a = self.R_pb[0]
+        x_dot = a[0] * u + a[1] * v + a[2] * w
+        return x_dot / self.kappa, self.turn_rate_per_speed * x_dot
+
+    def own_speed(self, u_c: float, u_c_dot: float) -> tuple[float, float]:
+        """The reference's commanded speed and its rate as this vehicle's: kappa times each
+        (TURN-2), an outer arc is flown faster."""
+        kappa = self.kappa
+        return kappa * u_c, kappa * u_c_dot
 
 
 class TurnTracker:

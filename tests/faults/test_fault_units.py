@@ -1,6 +1,6 @@
 """Unit tests of the pure pieces behind the fault cases: the two-clock link watch
-(autopilot.failsafe), the blackout windows of the channel (comms.channel), and the vehicle's
-supervision and input checks driven in-process (no sockets)."""
+(autopilot.failsafe), the blackout windows of the medium (comms.medium), and the vehicle's
+supervision (autopilot.link_supervision) and input checks driven in-process (no sockets)."""
 
 from __future__ import annotations
 
@@ -51,6 +51,18 @@ def _vehicle() -> Vehicle:
     return Vehicle(1, ParamStore(), NominalModel(), formation, LOG)
 
 
+class _Gcs:
+    """The part of autopilot.gcs_link.GcsLink that supervision uses: its last contact (wall s)
+    and its STATUSTEXTs, recorded."""
+
+    def __init__(self) -> None:
+        self.last_contact: float | None = None
+        self.texts: list[str] = []
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.texts.append(text)
+
+
 def _sample(t: float, **kw) -> SensorSample:
     state = dict(pos=(0.0, 0.0, 40.0), quat=(1.0, 0.0, 0.0, 0.0), vel_body=(1.5, 0.0, 0.0),
                  rates=(0.0, 0.0, 0.0), specific_force=(0.0, 0.0, -9.81))
@@ -80,8 +92,8 @@ def test_commands_with_absurd_parameters_act_on_nothing():
 
 def test_plant_loss_disarms_and_drops_navigation():
     v = _vehicle()
-    texts = []
-    v.status = lambda text, severity=M.MAV_SEVERITY_INFO: texts.append(text)
+    v.gcs = _Gcs()
+    texts = v.gcs.texts
     v.on_sensors(_sample(0.0))
     v.armed = True
     v.supervise(100.0, 100.0)
@@ -99,13 +111,9 @@ def test_gcs_loss_needs_both_the_simulated_and_the_wall_timeout():
     """The vehicle's GCS watch trips once GCS_TIMEOUT simulated s AND GCS_MIN_WALL wall s have
     passed since the last GCS message, not a moment before either."""
 
-    class _Gcs:
-        last_contact: float | None = None
-
     v = _vehicle()
-    texts = []
-    v.status = lambda text, severity=M.MAV_SEVERITY_INFO: texts.append(text)
     v.gcs = _Gcs()
+    texts = v.gcs.texts
     v.on_sensors(_sample(0.0))
     v.gcs.last_contact = 500.0  # a GCS message at wall 500 s, simulated t = 0
 
