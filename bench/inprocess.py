@@ -5,7 +5,7 @@ The same :class:`~plant_sim.world.World` (plant) and the same
 allocation, coordination (3.51) over the vehicle's :class:`~comms.modem.Modem`) as the SITL run,
 wired directly: each step the world's sensor samples go to every vehicle's ``on_sensors`` and
 their commands back to the world. The inter-vehicle link is a
-:class:`~comms.channel.MemoryNetwork` instead of Zenoh, beside the same medium
+:class:`~comms.memory_network.MemoryNetwork` instead of Zenoh, beside the same medium
 (:class:`~comms.medium.Medium` behind :class:`~comms.medium.Relay`, as the plant runs it) fed
 with the world's true positions: the same fates, instant transport. Set-up follows
 ``gcs_tools/mission.py``: the scenario's path as a local-NED mission, the
@@ -37,9 +37,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from autopilot.formation import Formation
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
-from comms.channel import MemoryNetwork
 from comms.hil import SensorSample
 from comms.medium import Medium
+from comms.memory_network import MemoryNetwork
 from comms.mission_item import waypoint
 from laws.nominal_model import NominalModel
 from plant_sim.medium_link import true_positions

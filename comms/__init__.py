@@ -16,7 +16,7 @@
 - the simulated world's side: :mod:`comms.medium` (every packet's fate at every receiver, from
   the true positions), with :mod:`comms.link_model` (loss, delay, range) and
   :mod:`comms.acoustic` (the link budget, the receiver's half-duplex and collisions);
-  :mod:`comms.channel` (the in-memory bus of the in-process loop);
+  :mod:`comms.memory_network` (the in-process stand-in for Zenoh and the plant's medium relay);
 - :mod:`comms.zenoh_auth` (mutual TLS and the ACL: only the fleet may speak) and
   :mod:`comms.credentials` (``python -m comms.credentials DIR``: the fleet's certificates);
 - :mod:`comms.config` (the scenario's ``comms`` section, ``ConfigError``).

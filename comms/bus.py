@@ -26,7 +26,7 @@ put whenever it changes (a delete when the mission is cleared), which every vehi
 subscriber to ``formation/<fleet>/*/plan`` keeps until the control loop drains it: so a vehicle
 that armed first hears of a later, disagreeing upload while the clock is still held. This is a
 handshake, not the coordination sample: reliable, congestion control BLOCK, and it never goes
-through the simulated acoustic channel (comms.channel), which carries the one number per step of
+through the simulated acoustic channel (comms.medium), which carries the one number per step of
 (3.51) only.
 
 Trust: a sample is attributed to the sysid in its key; the medium refuses what is bad, from the

@@ -201,7 +201,7 @@ class Medium:
 
 class Relay:
     """What every transport of the medium does around it (plant_sim.medium_link over Zenoh,
-    comms.channel.MemoryNetwork in one process): vehicles' packets in (admitted, then
+    comms.memory_network.MemoryNetwork in one process): vehicles' packets in (admitted, then
     transmitted from the sender's true position), each step's records out as one encoded batch
     per receiver, and the count of records sent to each receiver so far (the ``rx_due`` the
     plant's state carries) and of packets taken from each sender (what its ``tx_count`` is

@@ -4,8 +4,8 @@ draw) and takes the deliveries the medium sends it, each with its reception time
 Nothing of the channel is decided here: which packet arrives, when, and what was lost to what
 is the medium's (comms.medium, in the simulated world). The modem knows its MAC
 (comms.schedule), its own packets, and the records the medium sent it
-(comms.payload.Record, over a bus: comms.bus.FormationBus on Zenoh, comms.channel.MemoryBus in
-one process).
+(comms.payload.Record, over a bus: comms.bus.FormationBus on Zenoh,
+comms.memory_network.MemoryBus in one process).
 
 Lockstep: the plant tells the vehicle, with each state, how many records the medium has sent it
 by that step (``rx_due``, comms.hil's count frame); :meth:`Modem.owed` is True until the bus has

@@ -23,9 +23,9 @@ import yaml
 
 from autopilot.formation import Formation
 from comms.arrivals import ExpectedBroadcasts
-from comms.channel import MemoryNetwork
 from comms.config import parse_comms
 from comms.medium import Medium
+from comms.memory_network import MemoryNetwork
 from comms.modem import Modem
 from tests.helpers.e2e import SCENARIOS, run_mission
 from tests.helpers.medium import FleetOnMedium

@@ -1,7 +1,7 @@
 """Unit tests of the pure pieces behind the security cases: MAVLink signing and
 per-datagram parsing (comms.mavudp), the linkage rows and their check (comms.payload,
-laws.linkage.check_linkage), the channel's drop rules for forged samples
-(comms.channel)."""
+laws.linkage.check_linkage), the medium's drop rules for forged samples
+(comms.medium)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import os
 
 import pytest
 
-from comms.channel import MemoryNetwork
 from comms.config import parse_comms
 from comms.mavudp import load_signing_key, new_mavlink, parse_datagram
 from comms.medium import Medium, Relay
+from comms.memory_network import MemoryNetwork
 from comms.modem import Modem
 from comms.payload import decode_gamma_row, encode, encode_gamma_row
 from laws.linkage import check_linkage

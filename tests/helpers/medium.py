@@ -1,4 +1,4 @@
-"""A fleet of modems on the in-process medium (comms.channel.MemoryNetwork + comms.medium),
+"""A fleet of modems on the in-process medium (comms.memory_network.MemoryNetwork + comms.medium),
 stepped as the plant and the autopilots step it: records of step t delivered, every modem takes
 its samples, the due ones transmit, the medium takes the packets of step t."""
 
@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-from comms.channel import MemoryNetwork
 from comms.config import LinkConfig
 from comms.medium import Medium
+from comms.memory_network import MemoryNetwork
 from comms.modem import Modem, Sample
 
 Positions = dict[int, tuple[float, float, float]]

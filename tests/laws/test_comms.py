@@ -9,10 +9,10 @@ import struct
 import numpy as np
 import pytest
 
-from comms.channel import MemoryNetwork
 from comms.config import ConfigError, LinkConfig, LossConfig, parse_comms
 from comms.link_model import SOUND_SPEED, BroadcastSchedule, ReceivingLink
 from comms.medium import Medium, Relay
+from comms.memory_network import MemoryNetwork
 from comms.modem import Modem
 from comms.payload import SIZE, Record, decode, decode_records, encode, encode_records
 from tests.helpers.medium import FleetOnMedium

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from autopilot.neighbours import NeighbourEstimator
-from comms.channel import MemoryNetwork
 from comms.config import parse_comms
 from comms.medium import Medium
+from comms.memory_network import MemoryNetwork
 from comms.modem import Modem
 from laws.coordination import (
     commanded_speed_and_rate,

@@ -8,9 +8,9 @@ import math
 import pytest
 
 from autopilot.formation import Formation
-from comms.channel import MemoryNetwork
 from comms.config import parse_comms
 from comms.medium import Medium
+from comms.memory_network import MemoryNetwork
 from comms.payload import Record
 
 DT = 0.01

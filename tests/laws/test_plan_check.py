@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as M
 from autopilot.fleet_plans import FleetPlans
 from autopilot.mission_plan import plan_mission
 from autopilot.plan_check import disagreement, fleet_disagreement, speed_schedule
-from comms.channel import MemoryNetwork
+from comms.memory_network import MemoryNetwork
 from comms.mission_item import MissionItem
 from comms.payload import decode_plan, encode_plan
 

@@ -1,4 +1,4 @@
-"""The in-process network: vehicles' buses and the medium in one process, without sockets.
+"""The in-process network: the vehicles' buses and the medium in one process, without sockets.
 
 :class:`MemoryNetwork` stands in for Zenoh where the whole fleet runs in one process (unit
 tests, the in-process loop of bench.inprocess): a :class:`MemoryBus`'s publish puts the
