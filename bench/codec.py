@@ -39,7 +39,7 @@ def codec_timing() -> dict[str, Any]:
     project's codec and by pymavlink's generic packer and parser."""
     framer = hil.Framer(hil.PLANT_SYSID, hil.PLANT_COMPID)
     s = _sample()
-    data = framer.sensors(s)
+    data = framer.state(s.time_usec, s.row())
     mav = mavlink2.MAVLink(None, srcSystem=hil.PLANT_SYSID, srcComponent=hil.PLANT_COMPID)
 
     def pymavlink_encode() -> bytes:
@@ -55,7 +55,7 @@ def codec_timing() -> dict[str, Any]:
         parser.parse_buffer(data)
 
     return {
-        "encode_us": _best_us(lambda: framer.sensors(s)),
+        "encode_us": _best_us(lambda: framer.state(s.time_usec, s.row())),
         "decode_us": _best_us(lambda: hil.decode_sensors(data)),
         "pymavlink_encode_us": _best_us(pymavlink_encode),
         "pymavlink_decode_us": _best_us(pymavlink_decode),

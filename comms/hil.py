@@ -185,13 +185,10 @@ class Framer:
         self.seq = (self.seq + 1) & 0xFF
         return msg.pack(self._mav)
 
-    def sensors(self, s: SensorSample) -> bytes:
-        """The ODOMETRY + HIGHRES_IMU datagram of one sensor sample."""
-        return self.state(s.time_usec, s.row())
-
     def state(self, time_usec: int, r: Sequence[float]) -> bytes:
         """The ODOMETRY + HIGHRES_IMU datagram of one navigation row (SensorSample.from_row's
-        order; the plant sends its rows without making samples of them)."""
+        order; the plant sends its rows without making samples of them, a sample is
+        ``state(s.time_usec, s.row())``)."""
         seq = self.seq
         self.seq = (seq + 2) & 0xFF
         return (self._odometry(seq, time_usec, *r[:13])

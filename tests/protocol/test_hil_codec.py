@@ -41,6 +41,11 @@ def _pymavlink_sensors(mav: mavlink2.MAVLink, s: hil.SensorSample) -> bytes:
     return out
 
 
+def _sensor_datagram(framer: hil.Framer, s: hil.SensorSample) -> bytes:
+    """What the plant sends for sample ``s``: its navigation row framed (Framer.state)."""
+    return framer.state(s.time_usec, s.row())
+
+
 def _pymavlink_actuators(mav: mavlink2.MAVLink, t: int, pitch: float, yaw: float,
                          thrust: float, mode: int) -> bytes:
     controls = [0.0, pitch, yaw, thrust] + [0.0] * 12
@@ -56,7 +61,7 @@ def test_sensor_datagram_matches_pymavlink_byte_for_byte():
     framer = hil.Framer(hil.PLANT_SYSID, hil.PLANT_COMPID)
     for k in range(300):  # past one wrap of the sequence number
         s = _sample(rng, k * 10_000)
-        assert framer.sensors(s) == _pymavlink_sensors(ref, s), k
+        assert _sensor_datagram(framer, s) == _pymavlink_sensors(ref, s), k
     assert framer.seq == ref.seq == 600 % 256
 
 
@@ -67,7 +72,7 @@ def test_sensor_datagram_edge_values_match_pymavlink():
                                (0.0, 0.0, -9.81)),
               hil.SensorSample(2**63, (math.inf, -math.inf, math.nan), (0.0,) * 4, (1e30,) * 3,
                                (-0.0,) * 3, (0.0,) * 3)):
-        assert framer.sensors(s) == _pymavlink_sensors(ref, s)
+        assert _sensor_datagram(framer, s) == _pymavlink_sensors(ref, s)
 
 
 def test_decoder_reads_heads_cut_by_trailing_zero_truncation():
@@ -140,7 +145,7 @@ def test_fast_decoder_agrees_with_pymavlink_parser():
     framer = hil.Framer(hil.PLANT_SYSID, hil.PLANT_COMPID)
     parser = hil.new_mavlink(1)
     for k in range(50):
-        data = framer.sensors(_sample(rng, k))
+        data = _sensor_datagram(framer, _sample(rng, k))
         asm = hil.SensorAssembler()
         slow = [asm.feed(m) for m in parser.parse_buffer(data)][-1]
         assert hil.decode_sensors(data) == slow
@@ -148,7 +153,7 @@ def test_fast_decoder_agrees_with_pymavlink_parser():
 
 def test_anything_unusual_is_left_to_pymavlink():
     framer = hil.Framer(hil.PLANT_SYSID, hil.PLANT_COMPID)
-    good = framer.sensors(_sample(random.Random(1), 10))
+    good = _sensor_datagram(framer, _sample(random.Random(1), 10))
     assert hil.decode_sensors(good) is not None
     bad_crc = good[:-1] + bytes([good[-1] ^ 1])
     flipped = bytearray(good)
@@ -190,7 +195,7 @@ def test_actuator_decoder_agrees_with_pymavlink_on_altered_datagrams():
 def test_mismatched_sample_times_are_refused():
     framer = hil.Framer(hil.PLANT_SYSID, hil.PLANT_COMPID)
     rng = random.Random(4)
-    a, b = framer.sensors(_sample(rng, 10)), framer.sensors(_sample(rng, 20))
+    a, b = _sensor_datagram(framer, _sample(rng, 10)), _sensor_datagram(framer, _sample(rng, 20))
     split_a, split_b = a.index(b"\xfd", 1), b.index(b"\xfd", 1)
     assert hil.decode_sensors(a[:split_a] + b[split_b:]) is None
 
