@@ -27,13 +27,12 @@ from laws.cross_track import PathRelative
 class PathState:
     """Output of :meth:`PathTracker.update` (all in path frame k of the active segment).
 
-    ``reached`` lists the waypoint indices (into ``Path.waypoints``) passed in this update;
-    ``switched`` is ``bool(reached)``. ``theta``, ``psi`` (and ``phi``) are the ZYX Euler angles
+    ``reached`` lists the waypoint indices (into ``Path.waypoints``) passed in this update.
+    ``theta``, ``psi`` (and ``phi``) are the ZYX Euler angles
     of ``R_pb`` = R_p^T R_nb (body -> path frame k), psi in (-pi, pi].
     """
 
     k: int
-    switched: bool
     reached: tuple[int, ...]
     x_p: float
     y_p: float
@@ -47,15 +46,11 @@ class PathState:
     psi: float
     R_pb: Rot
 
-    def x_dot(self, u: float, v: float, w: float) -> float:
-        """Along-path speed x_dot (3.3a), the first component of R_pb (u, v, w)."""
-        a = self.R_pb[0]
-        return a[0] * u + a[1] * v + a[2] * w
-
     def path_rates(self, u: float, v: float, w: float) -> tuple[float, float]:
         """(rate of the reference's path parameter xi, m/s; turn rate of the path frame omega_p,
         rad/s) for body velocity (u, v, w) m/s. On a straight line the reference moves with the
-        vehicle's own along-path speed x_dot (3.3a) and the frame does not turn."""
+        vehicle's own along-path speed x_dot (3.3a), the first component of R_pb (u, v, w), and
+        the frame does not turn."""
         a = self.R_pb[0]
         return a[0] * u + a[1] * v + a[2] * w, 0.0
 
@@ -114,9 +109,9 @@ class PathTracker:
         x = seg.s_start + x_p
         r_pb = attitude_in_frame(seg.x_axis, seg.y_axis, seg.z_axis, R_nb)
         phi, theta, psi = rotation_to_euler(r_pb)
-        # Positional, in field order (k, switched, reached, x_p, y_p, z_p, e_y, e_z, x, xi, phi,
-        # theta, psi, R_pb): keyword arguments cost a dataclass this size more per call.
-        return PathState(k, bool(reached), reached, x_p, y_p, z_p, y_p - dy, z_p - dz, x, x - dx,
+        # Positional, in field order (k, reached, x_p, y_p, z_p, e_y, e_z, x, xi, phi, theta,
+        # psi, R_pb): keyword arguments cost a dataclass this size more per call.
+        return PathState(k, reached, x_p, y_p, z_p, y_p - dy, z_p - dz, x, x - dx,
                          phi, theta, psi, r_pb)
 
 

@@ -80,7 +80,7 @@ class TurnTracker:
         rate = piece.sign / loc.rho if isinstance(piece, Arc) and loc.rho > 0.0 else 0.0
         # Positional, in field order (PathState's, then kappa, turn_rate_per_speed): keyword
         # arguments cost a dataclass this size more per call.
-        return TurnState(k, bool(reached), reached, loc.x_p, loc.y_p, loc.z_p, loc.y_p - dy,
+        return TurnState(k, reached, loc.x_p, loc.y_p, loc.z_p, loc.y_p - dy,
                          loc.z_p - dz, loc.x, loc.x - dx, phi, theta, psi, r_pb,
                          speed_factor(piece, dy), rate)
 

@@ -5,7 +5,6 @@
 - :mod:`comms.navlink`: the navigation sensors' messages of ``navigation: ins``;
 - :mod:`comms.mavframe`, :mod:`comms.mavudp`: MAVLink 2 framing and UDP helpers, signing;
 - :mod:`comms.ports`: the contract's default ports (plant, GCS, Zenoh) per vehicle;
-- :mod:`comms.arrivals`: which neighbour broadcasts a receiver must hold before a control step;
 - :mod:`comms.flight_modes`: the vehicle's MAVLink identity and its flight modes (PX4's encoding);
 - :mod:`comms.mission_item`: mission items (frames, scaling, encode/decode, checks), shared by
   the autopilot's mission store, the GCS client and the waypoint files;

@@ -460,17 +460,3 @@ class FormationBus:
     def alive_neighbours(self) -> set[int]:
         with self._alive_lock:
             return set(self._alive)
-
-    def wait_for_neighbours(self, timeout: float) -> bool:
-        """Block (wall time) until every neighbour's token is seen; False on timeout.
-
-        Once a neighbour's token is visible its subscriber declarations have arrived too, so a
-        caller can wait here before the first broadcast (e.g. while the plant holds t = 0).
-        """
-        deadline = time.monotonic() + timeout
-        wanted = set(self.neighbours)
-        while not wanted <= self.alive_neighbours():
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.01)
-        return True

@@ -153,17 +153,6 @@ class LossConfig:
     loss_bad: float = 1.0
     acoustic: AcousticConfig | None = None  # model acoustic
 
-    def mean_loss(self) -> float:
-        """Long-run fraction of packets lost (stationary distribution of the chain)."""
-        if self.model == "none":
-            return 0.0
-        if self.model == "bernoulli":
-            return self.p
-        if self.model == "acoustic":
-            return math.nan  # a function of range: comms.acoustic.physics.LinkBudget
-        pi_b = self.stationary_bad()
-        return pi_b * self.loss_bad + (1.0 - pi_b) * self.loss_good
-
     def stationary_bad(self) -> float:
         """pi_b = p_gb / (p_gb + p_bg); 0 when the chain never leaves the good state."""
         total = self.p_gb + self.p_bg

@@ -11,7 +11,7 @@ receiver's half-duplex modem and collisions (comms.acoustic). Each link (sender,
 draws from its own generator seeded (seed, sender, receiver), one draw per packet in the
 sender's order: the same fates as when each receiver drew them, now from true positions.
 
-When (comms.arrivals' rule, unchanged): a packet sent at t_s has its fate drawn at the first
+When: a packet sent at t_s has its fate drawn at the first
 step at or after t_s + lag, lag = max(L_min, step), with the receiver's true position of that
 step, and a surviving one is due at the first step at or after max(t_s + latency, t_s + step).
 Each :meth:`Medium.step` returns the :class:`comms.payload.Record` of every fate settled at that
@@ -42,11 +42,12 @@ from collections.abc import Iterable, Mapping, Sequence
 
 from comms.acoustic.link import AcousticReceivingLink, medium_for
 from comms.acoustic.mac import check_tdma
-from comms.arrivals import SLACK
 from comms.config import LinkConfig
-from comms.link_model import Delivery, LinkStats, ReceivingLink
+from comms.link_model import Delivery, ReceivingLink
 from comms.payload import Payload, Record, decode, encode_records
 
+SLACK = 5e-4
+"""s: sample times travel in whole milliseconds; step times come from integer microseconds."""
 FUTURE_SLACK = 1.0
 """s of simulated time a packet may be ahead of the medium's clock (in lockstep it never is; in
 real time a vehicle may lead the plant's loop by a few control periods)."""
@@ -96,10 +97,6 @@ class Medium:
                     if self._acoustic else ReceivingLink(self.config, sender, receiver))
             self._links[(sender, receiver)] = link
         return link
-
-    def link_stats(self, t: float) -> dict[tuple[int, int], LinkStats]:
-        """Every link's counters, by (sender, receiver)."""
-        return {k: link.stats(t) for k, link in sorted(self._links.items())}
 
     # -- packets in ---------------------------------------------------------------------------
     def admit(self, sender: int, data: bytes, t_now: float) -> Payload | None:

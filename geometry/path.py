@@ -22,7 +22,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from geometry.rotations import Rot, Vec3
+from geometry.rotations import Vec3
 
 #: Segments shorter than this (m) are zero-length; with a horizontal extent below it, vertical.
 MIN_SEGMENT_LENGTH = 1e-3
@@ -67,12 +67,6 @@ class Segment:
     x_axis: Vec3
     y_axis: Vec3
     z_axis: Vec3
-
-    @property
-    def R_p(self) -> Rot:
-        """Rotation path frame k -> NED (columns are the path axes)."""
-        x, y, z = self.x_axis, self.y_axis, self.z_axis
-        return ((x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]))
 
     def to_path(self, pos_ned: Sequence[float]) -> Vec3:
         """(x_p, y_p, z_p): position in path frame k relative to W_k."""

@@ -46,14 +46,6 @@ def gamma_matrix(ids: Sequence[int], links: Iterable[tuple[int, int, float]]) ->
     return gamma
 
 
-def laplacian(gamma: np.ndarray) -> np.ndarray:
-    """Gamma of (3.54): row sums of gamma on the diagonal, -gamma_ij off it."""
-    gamma = np.asarray(gamma, dtype=float)
-    lap = -gamma
-    np.fill_diagonal(lap, gamma.sum(axis=1))
-    return lap
-
-
 def connected_components(gamma: np.ndarray, ids: Sequence[int] | None = None) -> list[list[int]]:
     """Components of the graph with an edge where gamma_ij > 0, as lists of ids (or indices)."""
     n = len(gamma)

@@ -121,15 +121,7 @@ class NominalModel:
         if np.linalg.cond(mass) > 1e12:
             raise ValueError("NominalModel mass matrix M is singular")
         mass_inv = np.linalg.inv(mass)
-        b_unit = np.array(
-            [
-                [1.0, 0.0, 0.0],
-                [0.0, 0.0, self.Y_uudr],
-                [0.0, self.Z_uuds, 0.0],
-                [0.0, self.M_uuds, 0.0],
-                [0.0, 0.0, self.N_uudr],
-            ]
-        )
+        b_unit = np.array(self.control_matrix(1.0))
         a_uqr = (mass_inv @ b_unit)[[0, 3, 4], :]
         # The paper's standing assumption det([e1 e4 e5] M^-1 B) != 0 (after (3.4)).
         if abs(np.linalg.det(a_uqr)) < 1e-12:

@@ -2,7 +2,7 @@
 Zenoh, three vehicles holding an equilateral triangle of side D (start in formation, so every
 link keeps its range). TDMA: the measured delivery ratio of every receiver matches 1 - PER(D)
 within binomial error, and no frame collides or meets a transmitting modem. ALOHA: the measured
-half-duplex and collision rates match the rates derived in comms.acoustic.mac on the control
+half-duplex and collision rates match the rates derived in tests.helpers.aloha on the control
 grid, and the SNR losses the PER of the frames left. The loop runs at tests.helpers.e2e.LEAN_RATE
 (50 Hz: the channel is under test, not the rate), and the derivation takes that grid's step."""
 
@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import math
 
-from comms.acoustic.mac import aloha_loss_rates
 from comms.acoustic.physics import LinkBudget, airtime_s
 from comms.config import parse_comms
+from tests.helpers.aloha import aloha_loss_rates
 from tests.helpers.e2e import LEAN_RATE, run_mission
 
 D = 1400.0  # m, PER 0.56 at SL 130 dB (AWGN)

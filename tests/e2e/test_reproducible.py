@@ -22,7 +22,6 @@ import pytest
 import yaml
 
 from autopilot.formation import Formation
-from comms.arrivals import ExpectedBroadcasts
 from comms.config import parse_comms
 from comms.medium import Medium
 from comms.memory_network import MemoryNetwork
@@ -32,19 +31,6 @@ from tests.helpers.medium import FleetOnMedium
 
 DT = 0.01
 ORIGIN = (0.0, 0.0, 0.0)
-
-
-# -- the schedule --------------------------------------------------------------------------
-def test_expected_broadcasts_follow_the_tdma_slots():
-    exp = ExpectedBroadcasts(0.1, [1, 2, 3], DT)
-    # vehicle 2's slot is at m 0.1 + 0.0333: it broadcasts at the steps 0.04, 0.14, ...
-    assert exp.first_from(2, 0.0) == pytest.approx(0.04)
-    assert exp.next_after(2, 0.04) == pytest.approx(0.14)
-    assert exp.next_after(1, 0.0) == pytest.approx(0.1)
-    assert exp.next_after(3, 0.07) == pytest.approx(0.17)
-    # a receiver that starts late owes nothing from before its start
-    assert exp.first_from(1, 37.23) == pytest.approx(37.3)
-    assert exp.first_from(3, 37.27) == pytest.approx(37.27)
 
 
 class _SlowNetwork(MemoryNetwork):
@@ -132,8 +118,9 @@ def test_hand_over_steps_do_not_depend_on_the_transport(comms):
         assert _hand_overs(comms, 30, seed) == instant
     if comms["latency"] == 0.0:
         # latency 0: each sample is used at the step after the one it was sent at
-        tdma = ExpectedBroadcasts(0.1, [1, 2, 3], DT)
-        first = {i: tdma.first_from(i, 0.0) for i in (1, 2, 3)}
+        # TDMA: vehicle k of n broadcasts at m period + k period / n, on the first control step
+        # at or after it (comms.schedule): 0, 0.0333 -> 0.04, 0.0667 -> 0.07 s.
+        first = {1: 0.0, 2: 0.04, 3: 0.07}
         for _j, i, seq, t in instant:
             assert t == pytest.approx(first[i] + 0.1 * seq + DT)
 

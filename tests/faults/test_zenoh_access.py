@@ -40,7 +40,7 @@ from comms.credentials import write_credentials
 from comms.payload import Record, encode, encode_records
 from comms.zenoh_auth import MEDIUM, load_auth, vehicle_user
 from tests.helpers.e2e import SCENARIOS
-from tests.helpers.faults import Procs, free_port
+from tests.helpers.faults import Procs, free_port, wait_for
 
 FLEET = "guarded"
 
@@ -77,7 +77,7 @@ def test_an_unknown_or_wrong_peer_can_neither_publish_nor_subscribe(creds, tmp_p
         v1.open()
         medium.open()
         v2.open()
-        assert v1.wait_for_neighbours(10.0)
+        assert wait_for(lambda: set(v1.neighbours) <= v1.alive_neighbours(), 10.0)
         genuine = encode(7, 0, 1.0)
         got: list = []
         heard: list = []

@@ -14,14 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from comms.acoustic.mac import (
-    AlohaSchedule,
-    Frame,
-    Medium,
-    aloha_loss_rates,
-    aloha_overlap_probability,
-    check_tdma,
-)
+from comms.acoustic.mac import Frame, Medium, check_tdma
 from comms.acoustic.physics import (
     LinkBudget,
     absorption_db_km,
@@ -36,6 +29,8 @@ from comms.acoustic.physics import (
 )
 from comms.config import AcousticConfig, ConfigError, parse_comms
 from comms.medium import Medium as FleetMedium
+from comms.schedule import AlohaSchedule
+from tests.helpers.aloha import aloha_loss_rates, aloha_overlap_probability
 from tests.helpers.medium import FleetOnMedium
 
 
@@ -339,16 +334,3 @@ def test_scenario_load_checks_the_tdma_slots_and_the_channel_too():
     cfg = parse_comms(data["comms"] | {"mac": "tdma"})
     with pytest.raises(ConfigError, match="TDMA slot"):
         FleetMedium(cfg, [1, 2, 3], 0.01)
-
-
-def test_aloha_times_replay_every_senders_schedule():
-    from comms.acoustic.mac import AlohaTimes
-
-    expected = AlohaTimes(1.0, 4, [1, 2, 3], step=0.01, airtime=0.2)
-    for sender in (1, 2, 3):
-        s = AlohaSchedule(1.0, 4, sender, 0.2)
-        fired = [round(k * 0.01, 9) for k in range(3000) if s.due(round(k * 0.01, 9))]
-        assert expected.first_from(sender, 0.0) == pytest.approx(fired[0])
-        for a, b in zip(fired, fired[1:], strict=False):
-            assert expected.next_after(sender, round(a, 3)) == pytest.approx(b)
-        assert expected.first_from(sender, fired[5] - 0.005) == pytest.approx(fired[5])

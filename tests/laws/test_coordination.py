@@ -23,7 +23,6 @@ from laws.coordination import (
 from laws.linkage import (
     connected_components,
     gamma_matrix,
-    laplacian,
     validate_gamma,
     validate_speed,
 )
@@ -138,6 +137,12 @@ def test_estimator_gamma_changes_at_run_time():
 
 
 # -- graph -----------------------------------------------------------------------------------
+def laplacian(gamma: np.ndarray) -> np.ndarray:
+    """Gamma of (3.54): row sums of gamma on the diagonal, -gamma_ij off it (the condition of
+    Theorem 3.5 that laws.linkage checks as connectivity)."""
+    return np.diag(gamma.sum(axis=1)) - gamma
+
+
 def test_gamma_matrix_and_laplacian():
     gamma = gamma_matrix([1, 2, 3], [(1, 2, 4.0), (3, 1, 2.0)])
     assert np.array_equal(gamma, [[0, 4, 2], [4, 0, 0], [2, 0, 0]])

@@ -304,7 +304,7 @@ def test_long_run_converges_to_the_line_through_the_path_tracker(full_b: bool) -
     assert abs(final.e_y) < 1e-3 and abs(final.e_z) < tol_z
     assert abs(final.theta) < tol_th and abs(final.psi) < 1e-4
     assert abs(u - 2.0) < 1e-6 and abs(v) < 1e-4 and abs(w) < tol_w
-    assert final.x_dot(u, v, w) == pytest.approx(2.0, abs=1e-4)
+    assert final.path_rates(u, v, w)[0] == pytest.approx(2.0, abs=1e-4)  # x_dot (3.3a)
     assert final.x > 200.0
 
 

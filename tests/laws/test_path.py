@@ -15,7 +15,9 @@ LEVEL = np.eye(3)
 
 
 def _frame(path: Path, k: int = 0) -> np.ndarray:
-    return np.array(path.segments[k].R_p)
+    """R_p of segment k: path frame -> NED, its columns the path axes."""
+    seg = path.segments[k]
+    return np.array([seg.x_axis, seg.y_axis, seg.z_axis]).T
 
 
 def test_level_north_segment_is_ned() -> None:
@@ -41,8 +43,8 @@ def test_level_east_segment() -> None:
     ],
 )
 def test_frames_are_right_handed_with_horizontal_y(a, b) -> None:
-    seg = Path([a, b]).segments[0]
-    r = np.array(seg.R_p)
+    path = Path([a, b])
+    seg, r = path.segments[0], _frame(path)
     assert r.T @ r == pytest.approx(np.eye(3), abs=1e-12)
     assert np.linalg.det(r) == pytest.approx(1.0)
     d = np.subtract(b, a)
@@ -98,19 +100,19 @@ def test_attitude_relative_to_the_path() -> None:
     tracker = PathTracker(path)
     aligned = tracker.update((0, 0, 50), euler_to_rotation(0.0, -gamma, chi))
     assert (aligned.phi, aligned.theta, aligned.psi) == pytest.approx((0, 0, 0), abs=1e-12)
-    assert aligned.x_dot(1.5, 0.0, 0.0) == pytest.approx(1.5)
+    assert aligned.path_rates(1.5, 0.0, 0.0) == pytest.approx((1.5, 0.0))
     level = PathTracker(Path([(0, 0, 0), (100 * math.cos(chi), 100 * math.sin(chi), 0)]))
     s = level.update((0, 0, 0), euler_to_rotation(0.0, 0.1, chi + math.radians(10)))
     assert (s.theta, s.psi) == pytest.approx((0.1, math.radians(10)))
     # Heading straight back along the line: psi = +pi, never -pi.
     s = level.update((0, 0, 0), euler_to_rotation(0.0, 0.0, chi - math.pi))
     assert s.psi == pytest.approx(math.pi) and s.psi > 0
-    assert s.x_dot(2.0, 0.0, 0.0) == pytest.approx(-2.0)
+    assert s.path_rates(2.0, 0.0, 0.0)[0] == pytest.approx(-2.0)
     # x_dot follows (3.3a) for a level line: u cos(psi) cos(theta) - v sin(psi) + w cos(psi) sin(th)
     th, ps, u, v, w = 0.2, -0.4, 1.7, 0.1, -0.2
     s = level.update((0, 0, 0), euler_to_rotation(0.0, th, chi + ps))
     expect = u * math.cos(ps) * math.cos(th) - v * math.sin(ps) + w * math.cos(ps) * math.sin(th)
-    assert s.x_dot(u, v, w) == pytest.approx(expect)
+    assert s.path_rates(u, v, w)[0] == pytest.approx(expect)
     vel = [sum(r * x for r, x in zip(row, (u, v, w), strict=True)) for row in s.R_pb]
     assert vel[0] == pytest.approx(expect)
     assert vel[2] == pytest.approx(-u * math.sin(th) + w * math.cos(th))  # (3.3c)
@@ -123,13 +125,13 @@ def test_segment_switching_and_arc_length() -> None:
     assert [s.s_start for s in path.segments] == pytest.approx([0.0, 100.0, 100.0 + lengths[1]])
     tracker = PathTracker(path, offset=(5.0, 0.0, 0.0))
     s = tracker.update((99.9, 3.0, 50), LEVEL)
-    assert (s.k, s.switched, s.reached) == (0, False, ())
+    assert (s.k, s.reached) == (0, ())
     assert (s.x, s.xi) == pytest.approx((99.9, 94.9))
     s = tracker.update((100.0, 3.0, 50), LEVEL)  # x_p >= L_0
-    assert (s.k, s.switched, s.reached) == (1, True, (1,))
+    assert (s.k, s.reached) == (1, (1,))
     assert s.x == pytest.approx(100.0 + s.x_p)
     s = tracker.update((100.5, 4.0, 50), LEVEL)
-    assert (s.k, s.switched) == (1, False)
+    assert (s.k, s.reached) == (1, ())
     # Monotone: back behind the corner it stays on segment 1 (x_p < 0 there).
     s = tracker.update((90.0, -5.0, 50), LEVEL)
     assert s.k == 1 and s.x_p < 0.0
@@ -142,7 +144,7 @@ def test_segment_switching_and_arc_length() -> None:
     assert s.x == pytest.approx(100.0 + lengths[1] + 50.0)
     # The last segment extends beyond its end.
     s = tracker.update((1000.0, 52.0, 60.0), LEVEL)
-    assert (s.k, s.switched) == (2, False)
+    assert (s.k, s.reached) == (2, ())
     assert s.x_p == pytest.approx(900.0) and s.e_y == pytest.approx(2.0)
     with pytest.raises(ValueError):
         tracker.reset(3)

@@ -136,12 +136,14 @@ def test_states_say_how_their_path_parameter_moves() -> None:
     rot = euler_to_rotation(0.0, 0.0, 0.0)
     states = [TurnTracker(tp, (0.0, 12.0, 0.0)).update(tuple(p), rot) for p in _curve(tp, 12.0)]
     arc = next(s for s in states if s.turn_rate_per_speed != 0.0)
-    kappa, x_dot = (R - 12.0) / R, arc.x_dot(1.5, 0.1, 0.0)
+    a = arc.R_pb[0]
+    kappa, x_dot = (R - 12.0) / R, a[0] * 1.5 + a[1] * 0.1  # (3.3a): R_pb (u, v, w), w = 0
     xi_dot, omega_p = arc.path_rates(1.5, 0.1, 0.0)
     assert xi_dot == pytest.approx(x_dot / kappa) and omega_p == pytest.approx(x_dot / (R - 12.0))
     assert arc.own_speed(1.5, 0.2) == pytest.approx((1.5 * kappa, 0.2 * kappa))
     for line in (states[0], PathTracker(CORNER).update((10.0, 1.0, 0.0), rot)):
-        assert line.path_rates(1.5, 0.1, 0.0) == (line.x_dot(1.5, 0.1, 0.0), 0.0)
+        a = line.R_pb[0]
+        assert line.path_rates(1.5, 0.1, 0.0) == (a[0] * 1.5 + a[1] * 0.1 + a[2] * 0.0, 0.0)
         assert line.own_speed(1.5, 0.2) == (1.5, 0.2)
 
 

@@ -30,6 +30,11 @@ def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
     return predicate()
 
 
+def neighbours_alive(bus: FormationBus, timeout: float) -> bool:
+    """Every neighbour's liveliness token seen (its subscribers are declared by then)."""
+    return wait_until(lambda: set(bus.neighbours) <= bus.alive_neighbours(), timeout)
+
+
 def relay_until_routed(vehicles: dict[int, FormationBus], medium: MediumBus,
                        timeout: float = 5.0) -> None:
     """Each vehicle's packet reaches the medium and the medium's batch reaches each vehicle
@@ -78,7 +83,7 @@ def test_vehicles_reach_each_other_only_through_the_medium():
         for bus in vehicles.values():
             bus.open()
         medium.open()
-        assert all(bus.wait_for_neighbours(5.0) for bus in vehicles.values())
+        assert all(neighbours_alive(bus, 5.0) for bus in vehicles.values())
         relay_until_routed(vehicles, medium)
         for j, bus in vehicles.items():
             bus.publish(encode(1, 1000 * j, float(j)))
@@ -210,7 +215,7 @@ def test_client_mode_through_a_router():
         for bus in buses.values():
             bus.open()
         medium.open()
-        assert all(bus.wait_for_neighbours(5.0) for bus in buses.values())
+        assert all(neighbours_alive(bus, 5.0) for bus in buses.values())
         relay_until_routed(buses, medium)
         buses[1].publish(encode(3, 0, 1.0))
         assert [(s, decode(d).seq) for s, d in collect(medium.drain, 1)] == [(1, 3)]
@@ -230,7 +235,9 @@ CHILD = textwrap.dedent("""
     from comms.payload import encode
     port, mode = int(sys.argv[1]), sys.argv[2]
     with FormationBus("alpha", 2, [1], connect=[f"tcp/127.0.0.1:{port}"]) as bus:
-        bus.wait_for_neighbours(5.0)
+        deadline = time.monotonic() + 5.0  # the neighbours' liveliness tokens
+        while not set(bus.neighbours) <= bus.alive_neighbours() and time.monotonic() < deadline:
+            time.sleep(0.01)
         time.sleep(0.2)  # the medium's subscriber reaches this session
         bus.publish(encode(0, 0, 42.0))
         print("published", flush=True)
