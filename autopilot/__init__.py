@@ -5,9 +5,9 @@ laws, and the state only a vehicle has.
   :mod:`autopilot.arming` (the arming checks), :mod:`autopilot.mission` (the mission it holds,
   the upload check, its speed schedule), :mod:`autopilot.control_step` (navigation state ->
   path tracker -> laws -> allocation -> actuator command), :mod:`autopilot.link_supervision`
-  (plant and GCS link loss); its mixins :mod:`autopilot.client_requests` (what MAVLink clients
-  ask beyond arming and starting) and :mod:`autopilot.telemetry_sender` (what it sends its
-  ground stations, and when);
+  (plant and GCS link loss), :mod:`autopilot.client_requests` (what MAVLink clients ask beyond
+  arming and starting) and :mod:`autopilot.telemetry_sender` (what it sends its ground
+  stations, and when);
 - :mod:`autopilot.plausibility`: whether a sensor sample can be the vehicle's state;
 - :mod:`autopilot.navigation`: the navigation solution from the plant's sensor messages;
 - :mod:`autopilot.ins` (``navigation: ins``): the vehicle's own navigation on its sensors,

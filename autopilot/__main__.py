@@ -262,16 +262,16 @@ def run(args: argparse.Namespace) -> int:
                 vehicle.supervise(wall, last_sample)  # plant and GCS link loss
             if wall >= next_beat:
                 next_beat = wall + 1.0
-                gcs.broadcast(vehicle.heartbeat())
-                gcs.broadcast(vehicle.sys_status())
-                gcs.broadcast(vehicle.extended_sys_state())
+                gcs.broadcast(vehicle.telemetry.heartbeat())
+                gcs.broadcast(vehicle.telemetry.sys_status())
+                gcs.broadcast(vehicle.telemetry.extended_sys_state())
                 if not vehicle.running:
-                    vehicle.send_position_snapshot()
+                    vehicle.telemetry.send_position_snapshot()
             if wall >= next_hello:
                 # Tells the plant where we are (and that we are alive); often until it answers.
                 next_hello = wall + (1.0 if plant_seen else 0.1)
                 try:
-                    plant.send(framer.pack(vehicle.heartbeat()))
+                    plant.send(framer.pack(vehicle.telemetry.heartbeat()))
                 except OSError:
                     pass
         gcs.flush_telemetry()

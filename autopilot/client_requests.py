@@ -1,5 +1,5 @@
 """What MAVLink clients (QGroundControl, MAVSDK, MAVProxy, planners) ask of a vehicle beyond
-arming and starting, as a mixin of :class:`autopilot.vehicle.Vehicle`.
+arming and starting: a part of :class:`autopilot.vehicle.Vehicle`.
 
 Commands (``COMMAND_LONG`` or ``COMMAND_INT``, answered with ``COMMAND_ACK``):
 
@@ -30,43 +30,64 @@ ahead or behind, and the coordination law (3.51) slows or hurries them by at mos
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot import identity
 from autopilot.arming import speed_problem
+from autopilot.control_step import ControlStep
+from autopilot.gcs_link import GcsLink
+from autopilot.mission import Mission
 from autopilot.mission_plan import SPEED_NO_CHANGE
+from autopilot.params import ParamStore
 from comms.flight_modes import FlightMode, ModeRefusal, requested_mode, split_custom_mode
 
 M = mavlink2
 Result = tuple[int, str | None]
-WALL_RATE_MESSAGES = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS,
-                      M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
-"""Sent once a wall second whatever the clock does (they tell a GCS the link is alive)."""
 
 
-def message_name(msg_id: int) -> str:
-    cls = M.mavlink_map.get(msg_id)
-    return f"{cls.msgname} ({msg_id})" if cls is not None else f"message {msg_id}"
+class Replies(Protocol):
+    """The messages a request is answered with (autopilot.telemetry_sender.TelemetrySender)."""
+
+    def request_message(self, msg_id: int) -> Result: ...
+    def send_identity(self, msg_id: int) -> Result: ...
+    def mission_current(self) -> mavlink2.MAVLink_message: ...
+
+
+class VehicleControls(Protocol):
+    """What the requests read and act on (autopilot.vehicle.Vehicle)."""
+
+    params: ParamStore
+    gcs: GcsLink | None
+    mission: Mission
+    control: ControlStep
+    auto: bool
+    telemetry: Replies
+
+    def status(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None: ...
+    def start(self) -> Result: ...
+    def refresh(self) -> None: ...
+    def update_mission_speed(self, xi: float) -> None: ...
 
 
 class ClientRequests:
-    """Vehicle mixin: the commands and messages of the table above. It uses the vehicle's
-    state (``params``, ``gcs``, ``mission``, ``control``, ``auto``, ``armed``), its ``start``,
-    ``refresh``, ``update_mission_speed`` and ``status`` (autopilot.vehicle) and its
-    ``request_message`` and ``mission_current`` (autopilot.telemetry_sender)."""
+    """The commands and messages of the table above, for ``vehicle``."""
+
+    def __init__(self, vehicle: VehicleControls) -> None:
+        self.vehicle = vehicle
 
     def client_command(self, cmd: int, prm: tuple[float, ...]) -> Result | None:
-        """The result of a command this mixin handles, None for the vehicle's own."""
+        """The result of a command handled here, None for the vehicle's own."""
+        replies = self.vehicle.telemetry
         if cmd == M.MAV_CMD_REQUEST_MESSAGE and _param(prm, 0) in (
                 M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
-            return self._send_identity(int(_param(prm, 0)))
+            return replies.send_identity(int(_param(prm, 0)))
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             if _param(prm, 0) != 1.0:
                 return M.MAV_RESULT_DENIED, "capabilities request: param1 must be 1"
-            return self._send_identity(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            return replies.send_identity(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         if cmd == M.MAV_CMD_GET_HOME_POSITION:
-            return self.request_message(M.MAVLINK_MSG_ID_HOME_POSITION)
+            return replies.request_message(M.MAVLINK_MSG_ID_HOME_POSITION)
         if cmd == M.MAV_CMD_DO_SET_MODE:
             return self.set_mode(_param(prm, 0), _param(prm, 1), _param(prm, 2))
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
@@ -84,8 +105,8 @@ class ClientRequests:
         if mid == M.MAVLINK_MSG_ID_MISSION_SET_CURRENT:
             result, reason = self.set_current(float(msg.seq))
             if reason:
-                self.status(reason, M.MAV_SEVERITY_INFO if result == M.MAV_RESULT_ACCEPTED
-                            else M.MAV_SEVERITY_WARNING)
+                self.vehicle.status(reason, M.MAV_SEVERITY_INFO if result == M.MAV_RESULT_ACCEPTED
+                                    else M.MAV_SEVERITY_WARNING)
         return None
 
     # ------------------------------------------------------------------ modes
@@ -94,11 +115,12 @@ class ClientRequests:
         if isinstance(mode, ModeRefusal):
             result = M.MAV_RESULT_DENIED if mode.malformed else M.MAV_RESULT_UNSUPPORTED
             return result, f"Mode refused: {mode.reason}"
+        v = self.vehicle
         if mode is FlightMode.MISSION:
-            if self.auto:
+            if v.auto:
                 return M.MAV_RESULT_ACCEPTED, None  # flying the mission already: no restart
-            return self.start()
-        self.auto = False
+            return v.start()
+        v.auto = False
         return M.MAV_RESULT_ACCEPTED, "mode MANUAL"
 
     # ------------------------------------------------------------------ speed
@@ -108,58 +130,33 @@ class ClientRequests:
                                          "(type 0 or 1, speed in m/s)")
         if speed == SPEED_NO_CHANGE:
             return M.MAV_RESULT_ACCEPTED, None
-        problem = speed_problem(self.params, speed)
+        v = self.vehicle
+        problem = speed_problem(v.params, speed)
         if problem is not None:
             return M.MAV_RESULT_DENIED, f"Speed change refused: {problem}"
-        reason = self.params.set("FORM_UD", speed)
+        reason = v.params.set("FORM_UD", speed)
         if reason is not None:
             return M.MAV_RESULT_DENIED, f"Speed change refused: {reason}"
-        self.mission.speed = None  # the command holds until the next speed item is reached
-        self.refresh()
-        if self.gcs is not None:
-            self.gcs.announce_param("FORM_UD")
+        v.mission.speed = None  # the command holds until the next speed item is reached
+        v.refresh()
+        if v.gcs is not None:
+            v.gcs.announce_param("FORM_UD")
         return M.MAV_RESULT_ACCEPTED, f"FORM_UD = {speed:g} m/s"
 
     # ------------------------------------------------------------------ current item
     def set_current(self, seq_f: float) -> Result:
-        k = self.mission.set_current(seq_f)
+        v = self.vehicle
+        k = v.mission.set_current(seq_f)
         if isinstance(k, str):
             return M.MAV_RESULT_DENIED, f"Set current refused: {k}"
-        tracker = self.control.tracker
-        if tracker is not None and self.auto:
+        tracker = v.control.tracker
+        if tracker is not None and v.auto:
             tracker.reset(k)
-            self.update_mission_speed(-math.inf)
-        if self.gcs is not None:
-            self.gcs.broadcast(self.mission_current())
+            v.update_mission_speed(-math.inf)
+        if v.gcs is not None:
+            v.gcs.broadcast(v.telemetry.mission_current())
         seq = int(seq_f)
         return M.MAV_RESULT_ACCEPTED, f"Current item {seq}: segment {k}"
-
-    # ------------------------------------------------------------------ identity
-    def _send_identity(self, msg_id: int) -> Result:
-        if self.gcs is None:
-            return M.MAV_RESULT_TEMPORARILY_REJECTED, None
-        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            msg = identity.autopilot_version(self.gcs.mav, self.sysid)
-        else:
-            msg = self.extended_sys_state()
-        self.gcs.broadcast(msg)
-        return M.MAV_RESULT_ACCEPTED, None
-
-    def extended_sys_state(self) -> mavlink2.MAVLink_message:
-        assert self.gcs is not None
-        return identity.extended_sys_state(self.gcs.mav, self.armed)
-
-    def interval_refusal(self, msg_id: int, interval_us: float) -> Result:
-        """SET_MESSAGE_INTERVAL for a message that has no settable stream."""
-        name = message_name(msg_id)
-        if msg_id in WALL_RATE_MESSAGES:
-            if interval_us in (0.0, 1e6):
-                return M.MAV_RESULT_ACCEPTED, None  # what it is already
-            return M.MAV_RESULT_DENIED, f"{name}: fixed at 1 Hz of wall time"
-        if msg_id in M.mavlink_map:
-            return M.MAV_RESULT_UNSUPPORTED, (f"{name}: no stream (sent on request or on events; "
-                                              "MAV_CMD_REQUEST_MESSAGE)")
-        return M.MAV_RESULT_UNSUPPORTED, f"{name}: not a MAVLink message this vehicle sends"
 
 
 def command_param(prm: tuple[float, ...], k: int) -> float:

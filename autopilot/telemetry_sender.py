@@ -1,34 +1,70 @@
-"""What a vehicle sends its ground stations and when, as a mixin of
+"""What a vehicle sends its ground stations and when: a part of
 :class:`autopilot.vehicle.Vehicle`.
 
-The message builders and the default rates are autopilot.telemetry; this mixin picks their inputs
+The message builders and the default rates are autopilot.telemetry; this part picks their inputs
 from the vehicle's state and sends them: the streams due at the simulated time (batched into few
 datagrams), the position snapshot while the clock is held, the 1 Hz HEARTBEAT and SYS_STATUS, the
-origin (GPS_GLOBAL_ORIGIN, HOME_POSITION) to every new ground station, MISSION_CURRENT, and the
-answers to ``MAV_CMD_SET_MESSAGE_INTERVAL`` and ``MAV_CMD_REQUEST_MESSAGE``.
+origin (GPS_GLOBAL_ORIGIN, HOME_POSITION) to every new ground station, MISSION_CURRENT, the
+identification (AUTOPILOT_VERSION, EXTENDED_SYS_STATE), and the answers to
+``MAV_CMD_SET_MESSAGE_INTERVAL`` and ``MAV_CMD_REQUEST_MESSAGE``.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from autopilot import identity
 from autopilot import telemetry as tm
 from autopilot.client_requests import command_param as _param
-from autopilot.gcs_link import Outgoing
-from autopilot.telemetry import LINK_STATS
+from autopilot.control_step import ControlStep
+from autopilot.formation import Formation
+from autopilot.gcs_link import GcsLink, Outgoing
+from autopilot.mission import Mission
+from autopilot.navigation import NavState
+from autopilot.telemetry import LINK_STATS, StreamScheduler
 from comms.flight_modes import FlightMode
+from geometry.geodesy import Origin
 
 M = mavlink2
 Result = tuple[int, str | None]
+WALL_RATE_MESSAGES = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS,
+                      M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+"""Sent once a wall second whatever the clock does (they tell a GCS the link is alive)."""
+
+
+def message_name(msg_id: int) -> str:
+    cls = M.mavlink_map.get(msg_id)
+    return f"{cls.msgname} ({msg_id})" if cls is not None else f"message {msg_id}"
+
+
+class VehicleState(Protocol):
+    """What the telemetry reads of its vehicle (autopilot.vehicle.Vehicle)."""
+
+    sysid: int
+    gcs: GcsLink | None
+    nav: NavState | None
+    t: float
+    origin: Origin | None
+    armed: bool
+    auto: bool
+    mission: Mission
+    control: ControlStep
+    formation: Formation
+
+    @property
+    def mode_flags(self) -> int: ...
 
 
 class TelemetrySender:
-    """Vehicle mixin: the messages above. It reads the vehicle's state (``gcs``, ``nav``, ``t``,
-    ``origin``, ``streams``, ``mode_flags``, ``armed``, ``auto``, ``mission``, ``control``,
-    ``formation``) and uses ``interval_refusal`` (autopilot.client_requests)."""
+    """The messages above for ``vehicle``; ``streams`` their rates (SET_MESSAGE_INTERVAL)."""
+
+    def __init__(self, vehicle: VehicleState) -> None:
+        self.vehicle = vehicle
+        self.streams = StreamScheduler()
 
     def stream_command(self, cmd: int, prm: tuple[float, ...]) -> Result | None:
         """The result of SET_MESSAGE_INTERVAL / REQUEST_MESSAGE, None for other commands."""
@@ -40,7 +76,7 @@ class TelemetrySender:
                                              f"interval {interval}")
             if self.streams.set_interval_us(msg_id, interval):
                 return M.MAV_RESULT_ACCEPTED, None
-            return self.interval_refusal(msg_id, interval)
+            return interval_refusal(msg_id, interval)
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             msg_id = _whole(_param(prm, 0), 0, 2**24 - 1)
             if msg_id is None:
@@ -49,44 +85,68 @@ class TelemetrySender:
         return None
 
     def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
-        assert self.gcs is not None
-        mode = FlightMode.MISSION if self.auto else FlightMode.MANUAL
-        return tm.heartbeat(self.gcs.mav, self.mode_flags, mode.custom_mode, self.armed)
+        v = self.vehicle
+        assert v.gcs is not None
+        mode = FlightMode.MISSION if v.auto else FlightMode.MANUAL
+        return tm.heartbeat(v.gcs.mav, v.mode_flags, mode.custom_mode, v.armed)
 
     def sys_status(self) -> mavlink2.MAVLink_sys_status_message:
-        assert self.gcs is not None
-        return tm.sys_status(self.gcs.mav, self.nav is not None, self.gcs.bad_packets)
+        v = self.vehicle
+        assert v.gcs is not None
+        return tm.sys_status(v.gcs.mav, v.nav is not None, v.gcs.bad_packets)
+
+    def extended_sys_state(self) -> mavlink2.MAVLink_message:
+        v = self.vehicle
+        assert v.gcs is not None
+        return identity.extended_sys_state(v.gcs.mav, v.armed)
+
+    def send_identity(self, msg_id: int) -> Result:
+        """AUTOPILOT_VERSION or EXTENDED_SYS_STATE, on request."""
+        v = self.vehicle
+        if v.gcs is None:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED, None
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            msg = identity.autopilot_version(v.gcs.mav, v.sysid)
+        else:
+            msg = self.extended_sys_state()
+        v.gcs.broadcast(msg)
+        return M.MAV_RESULT_ACCEPTED, None
 
     def mission_current(self) -> mavlink2.MAVLink_message:
-        assert self.gcs is not None
-        mission, tracker = self.mission, self.control.tracker
-        seg = tracker.k if tracker is not None and self.auto else mission.start_segment
-        return tm.mission_current(self.gcs.mav, mission.current_seq(seg), len(mission.items),
-                                  self.auto)
+        v = self.vehicle
+        assert v.gcs is not None
+        mission, tracker = v.mission, v.control.tracker
+        seg = tracker.k if tracker is not None and v.auto else mission.start_segment
+        return tm.mission_current(v.gcs.mav, mission.current_seq(seg), len(mission.items),
+                                  v.auto)
 
     def greeting(self) -> list[mavlink2.MAVLink_message]:
         """GcsLink: a new ground station gets a HEARTBEAT at once (it need not wait for the
         1 Hz one to know the vehicle is there), and GPS_GLOBAL_ORIGIN and HOME_POSITION once
         the origin is known."""
-        if self.gcs is None:
+        v = self.vehicle
+        if v.gcs is None:
             return []
-        return [self.heartbeat(), *(self._origin_messages() if self.origin is not None else ())]
+        return [self.heartbeat(), *(self._origin_messages() if v.origin is not None else ())]
 
     def send_origin(self) -> None:
-        if self.gcs is None or self.origin is None:
+        gcs = self.vehicle.gcs
+        if gcs is None or self.vehicle.origin is None:
             return
         for msg in self._origin_messages():
-            self.gcs.broadcast(msg)
+            gcs.broadcast(msg)
 
     def _origin_messages(self) -> list[mavlink2.MAVLink_message]:
-        assert self.gcs is not None and self.origin is not None
-        return tm.origin_messages(self.gcs.mav, self.origin)
+        v = self.vehicle
+        assert v.gcs is not None and v.origin is not None
+        return tm.origin_messages(v.gcs.mav, v.origin)
 
     def request_message(self, msg_id: int) -> Result:
-        if self.gcs is None:
+        v = self.vehicle
+        if v.gcs is None:
             return M.MAV_RESULT_TEMPORARILY_REJECTED, None
         if msg_id in (M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_HOME_POSITION):
-            if self.origin is None:
+            if v.origin is None:
                 return M.MAV_RESULT_TEMPORARILY_REJECTED, "origin not known yet"
             msgs = [m for m in self._origin_messages() if m.get_msgId() == msg_id]
         elif msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -100,43 +160,59 @@ class TelemetrySender:
             if not msgs:
                 return M.MAV_RESULT_UNSUPPORTED, f"cannot send message {msg_id}"
         for m in msgs:
-            self.gcs.broadcast(m)
+            v.gcs.broadcast(m)
         return M.MAV_RESULT_ACCEPTED, None
 
-    def send_due_telemetry(self) -> None:
+    def send_due(self) -> None:
         """Send the streams due at the current simulated time, batched into few datagrams
         (GcsLink.send_telemetry): one datagram a message woke the GCS ~10 times as often."""
-        if self.gcs is None or not self.gcs.peers:
+        gcs = self.vehicle.gcs
+        if gcs is None or not gcs.peers:
             return
-        msgs = [m for sid in self.streams.due(self.t) for m in self._stream(sid)]
+        msgs = [m for sid in self.streams.due(self.vehicle.t) for m in self._stream(sid)]
         if msgs:
-            self.gcs.send_telemetry(msgs, time.monotonic())
+            gcs.send_telemetry(msgs, time.monotonic())
 
     def send_position_snapshot(self) -> None:
         """The position streams once (used at 1 Hz wall while the clock is held at 0)."""
-        if self.gcs is None or not self.gcs.peers:
+        gcs = self.vehicle.gcs
+        if gcs is None or not gcs.peers:
             return
         for sid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
             for m in self._stream(sid):
-                self.gcs.broadcast(m)
+                gcs.broadcast(m)
 
     def _stream(self, sid: int) -> list[Outgoing]:
-        nav, gcs = self.nav, self.gcs
+        v = self.vehicle
+        nav, gcs = v.nav, v.gcs
         if nav is None or gcs is None:
             return []
-        msgs = tm.position_stream(sid, self.t, nav, self.origin)
+        msgs = tm.position_stream(sid, v.t, nav, v.origin)
         if msgs is not None:
             return msgs
         if sid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             return [self.mission_current()]
-        control = self.control
+        control = v.control
         ps, out = control.pstate, control.last_out
         if ps is None or out is None:
             return []
-        return tm.control_stream(sid, self.t, nav, ps, out, self.mission.path, control.u_c,
-                                 self.formation.error, self.formation.link_summary,
+        return tm.control_stream(sid, v.t, nav, ps, out, v.mission.path, control.u_c,
+                                 v.formation.error, v.formation.link_summary,
                                  control.current_compensation.telemetry())
+
+
+def interval_refusal(msg_id: int, interval_us: float) -> Result:
+    """SET_MESSAGE_INTERVAL for a message that has no settable stream."""
+    name = message_name(msg_id)
+    if msg_id in WALL_RATE_MESSAGES:
+        if interval_us in (0.0, 1e6):
+            return M.MAV_RESULT_ACCEPTED, None  # what it is already
+        return M.MAV_RESULT_DENIED, f"{name}: fixed at 1 Hz of wall time"
+    if msg_id in M.mavlink_map:
+        return M.MAV_RESULT_UNSUPPORTED, (f"{name}: no stream (sent on request or on events; "
+                                          "MAV_CMD_REQUEST_MESSAGE)")
+    return M.MAV_RESULT_UNSUPPORTED, f"{name}: not a MAVLink message this vehicle sends"
 
 
 def _whole(x: float, lo: int, hi: int) -> int | None:

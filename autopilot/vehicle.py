@@ -13,7 +13,7 @@ project's texts) = following the mission. ``MAV_CMD_MISSION_START`` (or a mode r
 MISSION) switches an armed vehicle to it; disarming stops the propeller. What else clients ask
 (identification, speed changes, the current item...) is autopilot.client_requests; what the
 vehicle sends its ground stations, and their stream and message requests, is
-autopilot.telemetry_sender.
+autopilot.telemetry_sender: two more parts, each holding a reference to this vehicle.
 
 Bad input: a command whose parameters are not finite or out of their domain is
 refused (``MAV_RESULT_DENIED``) without acting; a sensor sample that is not plausible
@@ -46,7 +46,6 @@ from autopilot.navigation import NavState, nav_from_sensors
 from autopilot.params import ParamStore, cross_track_gains
 from autopilot.path import PathState
 from autopilot.plausibility import sample_problem
-from autopilot.telemetry import StreamScheduler
 from autopilot.telemetry_sender import TelemetrySender
 from autopilot.turn_tracker import make_tracker
 from comms.hil import ARMED_AUTO, SensorSample
@@ -59,7 +58,7 @@ M = mavlink2
 _BASE = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
-class Vehicle(ClientRequests, TelemetrySender):
+class Vehicle:
     """Modes of vehicle ``sysid`` and the wiring of its parts (module docstring)."""
 
     def __init__(self, sysid: int, params: ParamStore, model: NominalModel,
@@ -76,11 +75,12 @@ class Vehicle(ClientRequests, TelemetrySender):
         self.auto = False
         self.nav: NavState | None = None
         self.t = 0.0
-        self.streams = StreamScheduler()
         self.mission = Mission()
         self.control = ControlStep(model, cross_track_gains(params.values), formation,
                                    self.mission, self._path_event, self.status)
         self.links = LinkSupervisor(self.status, plant_timeout)
+        self.telemetry = TelemetrySender(self)
+        self.requests = ClientRequests(self)
         self.rejected_sensor = 0  # samples not steered on (see the module docstring)
         self._derived_version = -1
 
@@ -142,9 +142,9 @@ class Vehicle(ClientRequests, TelemetrySender):
         Only the parameters a command reads are checked, and one that is not finite or outside
         its domain refuses the whole command: NaN must never arm, disarm or crash anything.
         """
-        handled = self.client_command(cmd, prm)
+        handled = self.requests.client_command(cmd, prm)
         if handled is None:
-            handled = self.stream_command(cmd, prm)
+            handled = self.telemetry.stream_command(cmd, prm)
         if handled is not None:
             return handled
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -161,6 +161,14 @@ class Vehicle(ClientRequests, TelemetrySender):
     def param_changed(self, name: str) -> None:
         """A GCS set a parameter: derive at once (the formation publishes its linkage row)."""
         self.refresh()
+
+    def client_message(self, msg: mavlink2.MAVLink_message) -> tuple[int, str | None] | None:
+        """SET_MODE, MISSION_SET_CURRENT (autopilot.client_requests)."""
+        return self.requests.client_message(msg)
+
+    def greeting(self) -> list[mavlink2.MAVLink_message]:
+        """What a newly heard ground station gets at once (autopilot.telemetry_sender)."""
+        return self.telemetry.greeting()
 
     def arm(self, arm: bool) -> tuple[int, str | None]:
         """Arm (if :meth:`arm_problem` finds nothing) or disarm."""
@@ -219,7 +227,7 @@ class Vehicle(ClientRequests, TelemetrySender):
             return f"invalid origin {lat}, {lon}"
         self.origin = Origin(lat, lon, alt)
         self._rebuild_path()
-        self.send_origin()
+        self.telemetry.send_origin()
         return None
 
     # ------------------------------------------------------------------ mission
@@ -252,7 +260,7 @@ class Vehicle(ClientRequests, TelemetrySender):
             self.origin = Origin(lat, lon, alt)
             self.log.info("origin from plant: %.7f %.7f %.1f", lat, lon, alt)
             self._rebuild_path()
-            self.send_origin()
+            self.telemetry.send_origin()
 
     def on_clock_held(self, waiting_for: list[int]) -> None:
         """The plant holds the clock at t=0 for these vehicles (its ``held:`` STATUSTEXT)."""
@@ -314,7 +322,7 @@ class Vehicle(ClientRequests, TelemetrySender):
         if self.gcs is None:
             return
         self.gcs.broadcast(self.gcs.mav.mission_item_reached_encode(seq))
-        self.gcs.broadcast(self.mission_current())
+        self.gcs.broadcast(self.telemetry.mission_current())
 
     # ------------------------------------------------------------------ modes
     @property
@@ -334,4 +342,4 @@ class Vehicle(ClientRequests, TelemetrySender):
         """What a control step sends besides the actuator command, once that has left: the own
         along-path position to the neighbours, the telemetry due to the ground stations."""
         self.formation.publish()
-        self.send_due_telemetry()
+        self.telemetry.send_due()

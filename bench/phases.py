@@ -61,7 +61,7 @@ def _instrument(module: str) -> Callable[[], int]:
 
     if module == "autopilot":
         import autopilot.__main__ as entry
-        from autopilot import formation, gcs_link, vehicle
+        from autopilot import formation, gcs_link, telemetry_sender, vehicle
 
         for owner, name, label in (
             (entry, "_serve_plant", "state in -> command out -> rest of the step"),
@@ -72,8 +72,8 @@ def _instrument(module: str) -> Callable[[], int]:
             (modem.Modem, "owed", "      records owed (modem.owed)"),
             (vehicle.Vehicle, "after_command", "  after the command (broadcast, telemetry)"),
             (bus.FormationBus, "publish", "    Zenoh put"),
-            (vehicle.Vehicle, "send_due_telemetry", "    telemetry"),
-            (vehicle.Vehicle, "_stream", "      build the messages"),
+            (telemetry_sender.TelemetrySender, "send_due", "    telemetry"),
+            (telemetry_sender.TelemetrySender, "_stream", "      build the messages"),
             (gcs_link.GcsLink, "send_telemetry", "      frame, batch and send them"),
             (hil, "decode_sensors", "  sensor datagram decode"),
             (hil.Framer, "actuators", "  actuator datagram encode"),

@@ -87,7 +87,7 @@ def test_commands_with_absurd_parameters_act_on_nothing():
         assert result in (M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED), (cmd, prm)
         assert reason, (cmd, prm)
     assert not v.armed and not v.auto
-    assert v.streams.interval[M.MAVLINK_MSG_ID_ATTITUDE] == 0.1  # unchanged
+    assert v.telemetry.streams.interval[M.MAVLINK_MSG_ID_ATTITUDE] == 0.1  # unchanged
 
 
 def test_plant_loss_disarms_and_drops_navigation():

@@ -218,6 +218,42 @@ def test_the_vehicle_import_check_can_fail(tmp_path) -> None:
         "comms.modem imports comms.link_model"]
 
 
+# -- the vehicle and its parts ---------------------------------------------------------------
+VEHICLE_PARTS = ("autopilot.arming", "autopilot.mission", "autopilot.control_step",
+                 "autopilot.link_supervision", "autopilot.client_requests",
+                 "autopilot.telemetry_sender")
+"""The parts autopilot.vehicle is composed of, each with one job: below the vehicle, and no
+part reaches into another's job through the vehicle's module."""
+
+
+def part_violations(graph: Mapping[str, set[str]]) -> list[str]:
+    """Each vehicle part that imports autopilot.vehicle (the whole wires its parts, not the
+    other way round), and each part the vehicle does not import."""
+    up = [f"{m} imports autopilot.vehicle" for m in VEHICLE_PARTS
+          if "autopilot.vehicle" in graph.get(m, set())]
+    unused = [f"autopilot.vehicle does not use {m}" for m in VEHICLE_PARTS
+              if m not in graph.get("autopilot.vehicle", set())]
+    return up + unused
+
+
+def test_the_vehicle_is_composed_of_its_parts(graph: Graph) -> None:
+    assert part_violations(graph) == []
+    # the control step is the laws' caller; the vehicle calls no law itself
+    assert "laws.cross_track" in graph["autopilot.control_step"]
+    assert not {t for t in graph["autopilot.vehicle"] if t.startswith("laws.")} - {
+        "laws.linkage", "laws.nominal_model"}  # types only: Problem, NominalModel
+
+
+def test_the_part_check_can_fail(tmp_path) -> None:
+    root = _tree(tmp_path, {
+        "autopilot/vehicle.py": "import autopilot.arming\n",
+        "autopilot/arming.py": "from autopilot.vehicle import Vehicle\n",
+    })
+    got = part_violations(import_graph(root, ("autopilot",)))
+    assert "autopilot.arming imports autopilot.vehicle" in got
+    assert "autopilot.vehicle does not use autopilot.mission" in got
+
+
 # -- the checker itself, on made-up trees ---------------------------------------------------
 
 
