@@ -52,6 +52,16 @@ class ControlStep:
         self.nonfinite_output = 0
         self._next_stats_log = 0.0
 
+    def configure(self, gains: CrossTrackGains, model: NominalModel, integral_los: bool,
+                  sigma_y: float, sigma_z: float, offset: tuple[float, float, float]) -> None:
+        """The laws' gains and model, integral LOS (LOS_GUIDE 1) with its sigmas (m/s) and the
+        lookahead of the gains, and the formation offset (D_x, D_y, D_z), m, of the tracker."""
+        self.gains = gains
+        self.model = model
+        self.current_compensation.configure(integral_los, sigma_y, sigma_z, gains.delta, model)
+        if self.tracker is not None:
+            self.tracker.offset = offset
+
     def step(self, t: float, nav: NavState, mode: int) -> Command:
         """The command for navigation state ``nav`` at simulated time ``t`` (s); ``mode``
         (HEARTBEAT base mode flags) is passed through. Needs a tracker."""

@@ -102,12 +102,9 @@ class Vehicle:
             return
         p = self.params
         control = self.control
-        control.gains = cross_track_gains(p.values)
-        control.model = model = replace(control.model, U_MIN=p["VEH_UMIN"], U_MAX=p["VEH_UMAX"])
-        control.current_compensation.configure(p["LOS_GUIDE"] == 1.0, p["LOS_SIGMA_Y"],
-                                               p["LOS_SIGMA_Z"], p["LOS_DELTA"], model)
-        if control.tracker is not None:
-            control.tracker.offset = self.offset
+        control.configure(cross_track_gains(p.values),
+                          replace(control.model, U_MIN=p["VEH_UMIN"], U_MAX=p["VEH_UMAX"]),
+                          p["LOS_GUIDE"] == 1.0, p["LOS_SIGMA_Y"], p["LOS_SIGMA_Z"], self.offset)
         u_d = self.mission.speed if self.mission.speed is not None else p["FORM_UD"]
         self.formation.configure(p.gamma_row(), u_d, p["FORM_A"])
         self._derived_version = p.version
