@@ -1,6 +1,7 @@
 """The preflight plan check (u_d the same for every vehicle of a formation), pure: a
-mission's speed schedule, the comparison of two, its wire format, and the handshake's shell
-(autopilot.fleet_plans) over the in-process bus."""
+mission's speed schedule, the comparison of two, its wire format, the handshake's shell
+(autopilot.fleet_plans) over the in-process bus, and the schedule as a vehicle flies it
+(autopilot.mission)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.fleet_plans import FleetPlans
+from autopilot.mission import Mission
 from autopilot.mission_plan import plan_mission
 from autopilot.plan_check import disagreement, fleet_disagreement, speed_schedule
 from comms.memory_network import MemoryNetwork
@@ -105,3 +107,21 @@ def test_handshake_shell_shares_checks_and_reports_news():
     no_bus = FleetPlans(1, None)
     no_bus.share((1.0,))
     assert no_bus.check() is None and no_bus.news() is None
+
+
+def test_vehicle_mission_switches_speed_at_the_segment_start_and_after_a_jump():
+    """autopilot.mission: u_d changes when xi passes the start of the speed item's segment, and a
+    jump ahead (MISSION_SET_CURRENT) applies the speed in force where it lands."""
+    mission = Mission()
+    mission.accept(_mission(None, None, 1.5, None, None), None)  # 1.5 m/s from segment 1
+    assert mission.path is not None and len(mission.path.segments) == 3
+    mission.restart_speeds()
+    assert not mission.update_speed(-math.inf) and mission.next_speed_xi == 100.0
+    assert not mission.update_speed(99.9) and mission.speed is None
+    assert mission.update_speed(100.0) and mission.speed == 1.5
+    assert mission.next_speed_xi == math.inf and not mission.update_speed(250.0)
+    assert mission.set_current(99.0) == "item 99 not in 0..4"
+    assert mission.set_current(3.0) == 1  # item 3 = waypoint 2: fly segment 1
+    mission.restart_speeds()
+    assert mission.update_speed(-math.inf) and mission.speed == 1.5
+    assert (mission.current_seq(1), mission.reached_seq(2)) == (3, 3)
