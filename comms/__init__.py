@@ -7,7 +7,6 @@
 - :mod:`comms.navlink`: the navigation sensors' messages of ``navigation: ins``;
 - :mod:`comms.mavframe`, :mod:`comms.mavudp`: MAVLink 2 framing and UDP helpers, signing;
 - :mod:`comms.ports`: the contract's default ports (plant, GCS, Zenoh) per vehicle;
-- :mod:`comms.arrivals`: which neighbour broadcasts a receiver must hold before a control step;
 - :mod:`comms.flight_modes`: the vehicle's MAVLink identity and its flight modes (PX4's encoding);
 - :mod:`comms.mission_item`: mission items (frames, scaling, encode/decode, checks), shared by
   the autopilot's mission store, the GCS client and the waypoint files;
@@ -18,7 +17,7 @@
 - the simulated world's side: :mod:`comms.medium` (every packet's fate at every receiver, from
   the true positions), with :mod:`comms.link_model` (loss, delay, range) and
   :mod:`comms.acoustic` (the link budget, the receiver's half-duplex and collisions);
-  :mod:`comms.channel` (the in-memory bus of the in-process loop);
+  :mod:`comms.memory_network` (the in-process stand-in for Zenoh and the plant's medium relay);
 - :mod:`comms.zenoh_auth` (mutual TLS and the ACL: only the fleet may speak) and
   :mod:`comms.credentials` (``python -m comms.credentials DIR``: the fleet's certificates);
 - :mod:`comms.config` (the scenario's ``comms`` section, ``ConfigError``).

@@ -26,7 +26,7 @@ put whenever it changes (a delete when the mission is cleared), which every vehi
 subscriber to ``formation/<fleet>/*/plan`` keeps until the control loop drains it: so a vehicle
 that armed first hears of a later, disagreeing upload while the clock is still held. This is a
 handshake, not the coordination sample: reliable, congestion control BLOCK, and it never goes
-through the simulated acoustic channel (comms.channel), which carries the one number per step of
+through the simulated acoustic channel (comms.medium), which carries the one number per step of
 (3.51) only.
 
 Trust: a sample is attributed to the sysid in its key; the medium refuses what is bad, from the
@@ -465,17 +465,3 @@ class FormationBus:
     def alive_neighbours(self) -> set[int]:
         with self._alive_lock:
             return set(self._alive)
-
-    def wait_for_neighbours(self, timeout: float) -> bool:
-        """Block (wall time) until every neighbour's token is seen; False on timeout.
-
-        Once a neighbour's token is visible its subscriber declarations have arrived too, so a
-        caller can wait here before the first broadcast (e.g. while the plant holds t = 0).
-        """
-        deadline = time.monotonic() + timeout
-        wanted = set(self.neighbours)
-        while not wanted <= self.alive_neighbours():
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.01)
-        return True
