@@ -64,9 +64,9 @@ from bench.codec import codec_timing
 from bench.procmon import ProcessMonitor
 from bench.scenarios import formation
 from comms.hil import SPIN_ENV
-from gcs_tools.ports import PortAllocator
-from gcs_tools.processes import Terminated, popen, sigterm_raises, stop_tree
-from gcs_tools.sweep_task import PORT_TAKEN, SETUP_RETRIES
+from gcs_tools.run.ports import PortAllocator
+from gcs_tools.run.processes import Terminated, popen, sigterm_raises, stop_tree
+from gcs_tools.sweeps.task import PORT_TAKEN, SETUP_RETRIES
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-fig3.4.yaml"

@@ -96,7 +96,8 @@ def _instrument(module: str) -> Callable[[], int]:
             _timed(owner, name, label)
     elif module == "gcs":  # this process: the ground station of bench.phases' run
         from comms import mavframe
-        from gcs_tools import client, progress, tlog
+        from gcs_tools.link import client, tlog
+        from gcs_tools.run import progress
 
         for owner, name, label in (
             (client.VehicleLink, "_receive_loop", "receive threads, all told"),
@@ -157,9 +158,9 @@ def main(argv: list[str] | None = None) -> int:
                     "the time other processes ran meanwhile (each timer costs ~1 us more)")
     args = ap.parse_args(argv)
 
-    from gcs_tools.launch import Launcher
-    from gcs_tools.run_options import RunOptions
-    from gcs_tools.runner import Run
+    from gcs_tools.run.launch import Launcher
+    from gcs_tools.run.options import RunOptions
+    from gcs_tools.run.runner import Run
     from scenario.loader import load_scenario
 
     sc = load_scenario(args.scenario)

@@ -265,8 +265,8 @@ def test_gpx_kml_geojson_against_the_csv(paper_run, tmp_path: Path):
 def test_replay_draws_true_and_believed_tracks(paper_run, tmp_path: Path):
     """A run whose analysis carries the truth (as realistic navigation's does): the paper
     run's tracks with a true position 3 m south and 4 m east of the believed one."""
-    from gcs_tools.analysis import load_run
-    from gcs_tools.replay import write_replay
+    from gcs_tools.results.analysis import load_run
+    from gcs_tools.results.replay import write_replay
 
     chromium = require_chromium()
     run = load_run(str(paper_run.out / "telemetry.tlog"), paper_run.scenario)

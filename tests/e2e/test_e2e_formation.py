@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs_tools.analysis import along_speed, formation_error, formation_speed
+from gcs_tools.results.analysis import along_speed, formation_error, formation_speed
 from tests.helpers.e2e import (
     LEAN_RATE,
     SCENARIOS,

@@ -1,7 +1,8 @@
 """End to end: integral LOS in a cross current, and a formation turning a corner on
 turn arcs, with the real plant, autopilot and mission.py processes. Every figure comes from the
-run's tlog and scenario (summary.json, gcs_tools.analysis / gcs_tools.shape). Both loops run at
-tests.helpers.e2e.LEAN_RATE (50 Hz): the current and the corner are under test, not the rate."""
+run's tlog and scenario (summary.json, gcs_tools.results: analysis, corner_figures). Both
+loops run at tests.helpers.e2e.LEAN_RATE (50 Hz): the current and the corner are under test,
+not the rate."""
 
 from __future__ import annotations
 

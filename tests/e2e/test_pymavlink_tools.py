@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from gcs_tools.tlog import SIM_EPOCH
+from gcs_tools.link.tlog import SIM_EPOCH
 from tests.helpers import ROOT
 from tests.helpers.e2e import PaperRun
 

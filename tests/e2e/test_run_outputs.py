@@ -1,6 +1,6 @@
 """The run folder of mission.py: every file, and summary.json's figures checked
 against an independent computation from the tlog with plain pymavlink (``mavutil``) and
-numpy, not with gcs_tools.analysis.
+numpy, not with gcs_tools.results.analysis.
 
 One real run of the paper's scenario, shortened to 150 s (every cross-track error settles
 under 1 m by ~50 s, the formation error under 0.5 m by ~21 s): tests/conftest.py's
@@ -22,9 +22,9 @@ from PIL import Image
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.report import CSV_COLUMNS, write_report
-from gcs_tools.tlog import TlogWriter
-from gcs_tools.truth import TRUTH_COLUMNS
+from gcs_tools.link.tlog import TlogWriter
+from gcs_tools.results.report import CSV_COLUMNS, write_report
+from gcs_tools.results.truth import TRUTH_COLUMNS
 from scenario.loader import load_scenario
 from tests.helpers.e2e import PAPER_RUN_DURATION, SCENARIOS, PaperRun
 

@@ -16,7 +16,7 @@ import time
 
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
 from comms.flight_modes import FlightMode
-from gcs_tools.client import CommandError, VehicleLink
+from gcs_tools.link.client import CommandError, VehicleLink
 from tests.helpers.faults import (
     M,
     Procs,

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_tools.analysis import along_speed, formation_error
+from gcs_tools.results.analysis import along_speed, formation_error
 from tests.helpers.e2e import (
     LEAN_RATE,
     autopilot_pid,

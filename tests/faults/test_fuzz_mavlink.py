@@ -23,9 +23,9 @@ import pytest
 
 from comms.flight_modes import FlightMode
 from comms.mavudp import new_mavlink, parse_datagram
-from gcs_tools.analysis import load_tracks
-from gcs_tools.client import VehicleLink
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.link.client import VehicleLink
+from gcs_tools.link.tlog import TlogWriter
+from gcs_tools.results.analysis import load_tracks
 from scenario.loader import load_scenario
 from tests.helpers.faults import (
     M,

@@ -23,7 +23,7 @@ from typing import Any
 
 import pytest
 
-from gcs_tools.processes import die_with_parent
+from gcs_tools.run.processes import die_with_parent
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser")
 START_TIMEOUT = 30.0  # wall s for Chromium to write its DevTools port

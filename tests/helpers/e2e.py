@@ -15,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from gcs_tools.analysis import Track, load_tracks
+from gcs_tools.results.analysis import Track, load_tracks
 from scenario.loader import load_scenario
 from scenario.model import Scenario
 from tests.helpers import ROOT

@@ -21,7 +21,7 @@ import yaml
 from pymavlink.dialects.v20 import common as mavlink2
 
 from comms.mavudp import new_mavlink, parse_datagram
-from gcs_tools.ports import PortAllocator
+from gcs_tools.run.ports import PortAllocator
 from tests.helpers import ROOT
 
 M = mavlink2
@@ -330,9 +330,9 @@ def mission_log_ports(log_text: str, sysid: int) -> tuple[int, int, int]:
 
 def tlog_messages(path: Path, types: set[str]) -> Iterator[Any]:
     """The messages of these types (names) in a tlog, in file order (a growing one too: a
-    truncated last record ends it). gcs_tools.tlog.read_tlog decodes only those, some ten
+    truncated last record ends it). gcs_tools.link.tlog.read_tlog decodes only those, some ten
     times faster than mavutil, which matters to the tests that poll a run's tlog."""
-    from gcs_tools.tlog import read_tlog
+    from gcs_tools.link.tlog import read_tlog
 
     ids = {getattr(mavlink2, f"MAVLINK_MSG_ID_{name}") for name in types}
     for _, msg in read_tlog(path, ids):
@@ -340,9 +340,9 @@ def tlog_messages(path: Path, types: set[str]) -> Iterator[Any]:
 
 
 def arm_when_ready(link: Any) -> bool:
-    """Arm through a gcs_tools.client.VehicleLink: True once armed, False while the vehicle
+    """Arm through a gcs_tools.link.client.VehicleLink: True once armed, False while the vehicle
     still refuses with TEMPORARILY_REJECTED (no navigation data yet); any other refusal fails."""
-    from gcs_tools.client import CommandError
+    from gcs_tools.link.client import CommandError
 
     try:
         link.arm()

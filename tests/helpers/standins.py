@@ -23,7 +23,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from comms.flight_modes import AUTOPILOT, VEHICLE_TYPE, FlightMode
-from gcs_tools.transport import GCS_COMPID, GCS_SYSID
+from gcs_tools.link.transport import GCS_COMPID, GCS_SYSID
 
 STANDINS = Path(__file__).resolve()
 """This file, as the script the stand-in processes run."""

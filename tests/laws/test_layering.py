@@ -11,6 +11,11 @@ The rules (docs/architecture.md has the diagram and the reasons):
     gcs_tools  -> geometry, laws, comms, scenario      (never the plant's or autopilot's code)
     bench      -> everything (the harnesses that wire both sides together)
 
+Inside gcs_tools, floors again (GCS_ALLOWED): link (the MAVLink client) <- results (what a run
+shows) <- run (launching a mission) <- sweeps (many runs); mavproxy (the MAVProxy module)
+stands alone. The modules directly in gcs_tools are the documented commands: they only call a
+sub-package's main, and nothing imports them.
+
 "Imports" counts every import statement of a module (also inside functions and under
 TYPE_CHECKING) and is transitive: a plant module that imports a scenario module that imports
 the autopilot breaks the rule too. Found by reading the source (ast), not by importing it.
@@ -184,6 +189,116 @@ def test_no_two_modules_import_each_other(graph: Graph) -> None:
     assert import_cycles(graph) == []
 
 
+# -- the ground station's floors ------------------------------------------------------------
+GCS_ALLOWED: dict[str, set[str]] = {
+    "link": set(),
+    "results": {"link"},
+    "run": {"link", "results"},
+    "sweeps": {"link", "results", "run"},
+    "mavproxy": set(),
+}
+"""gcs_tools' sub-packages and the others each may import (a lower floor never imports a higher
+one: docs/architecture.md, gcs_tools/__init__.py)."""
+COMMANDS = "commands"  # the modules directly in gcs_tools: python -m gcs_tools.NAME and the like
+
+
+def _gcs_room(module: str) -> str | None:
+    """The gcs_tools sub-package of a module, COMMANDS for a module directly in gcs_tools, ""
+    for the package itself, None outside gcs_tools."""
+    parts = module.split(".")
+    if parts[0] != "gcs_tools":
+        return None
+    if len(parts) == 1:
+        return ""
+    return parts[1] if parts[1] in GCS_ALLOWED else COMMANDS
+
+
+def gcs_floor_violations(graph: Mapping[str, set[str]]) -> list[str]:
+    """Each import inside gcs_tools that goes up a floor (or sideways to a room it may not
+    import), and each import of a command module. Direct imports suffice: if no edge goes up,
+    no chain does."""
+    problems = []
+    for module in sorted(graph):
+        room = _gcs_room(module)
+        if room is None:
+            continue
+        targets = graph[module]
+        for target in sorted(targets):
+            to = _gcs_room(target)
+            if to in (None, "") or to == room and room != COMMANDS:
+                continue
+            if any(t.startswith(target + ".") for t in targets):
+                continue  # from gcs_tools.run import ports: said once, as gcs_tools.run.ports
+            if to == COMMANDS:
+                problems.append(f"{module} imports the command {target}")
+            elif room in GCS_ALLOWED and to not in GCS_ALLOWED[room]:
+                problems.append(f"{module} ({room}) imports {target} ({to})")
+    return problems
+
+
+def bulky_commands(root: Path) -> list[str]:
+    """The command modules directly in gcs_tools that hold more than a docstring, imports,
+    ``__all__`` and an ``if __name__ == "__main__":`` block calling a sub-package's main."""
+    bulky = []
+    for f in sorted((root / "gcs_tools").glob("*.py")):
+        if f.name == "__init__.py":
+            continue
+        for node in ast.parse(f.read_text(encoding="utf-8")).body:
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant):
+                continue  # the docstring
+            if (isinstance(node, ast.Assign) and len(node.targets) == 1
+                    and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "__all__"):
+                continue
+            if isinstance(node, ast.If) and ast.unparse(node.test) == "__name__ == '__main__'" \
+                    and len(node.body) == 2 and isinstance(node.body[0], ast.ImportFrom) \
+                    and ast.unparse(node.body[1]) == "sys.exit(main())":
+                continue
+            bulky.append(f"{f.name}:{node.lineno}")
+    return bulky
+
+
+def test_the_ground_station_floors_only_import_down(graph: Graph) -> None:
+    assert gcs_floor_violations(graph) == []
+    # the graph sees the floors' real edges
+    assert "gcs_tools.link.tlog" in graph["gcs_tools.results.analysis"]
+    assert "gcs_tools.results.report" in graph["gcs_tools.run.runner"]
+    assert "gcs_tools.run.launch" in graph["gcs_tools.sweeps.task"]
+    assert graph["gcs_tools.mavproxy.auv"] == {"comms.flight_modes"}
+    # every module of gcs_tools is in a floor or is a command
+    assert {_gcs_room(m) for m in graph if m.startswith("gcs_tools")} == {
+        "", COMMANDS, *GCS_ALLOWED}
+
+
+def test_the_ground_station_commands_only_call_a_main() -> None:
+    assert bulky_commands(ROOT) == []
+    assert (ROOT / "gcs_tools" / "mission.py").is_file()  # the docs' python gcs_tools/mission.py
+
+
+def test_the_floor_check_can_fail(tmp_path: Path) -> None:
+    root = _tree(tmp_path, {
+        "gcs_tools/link/tlog.py": "def f():\n    from gcs_tools.run import ports\n",
+        "gcs_tools/run/ports.py": "from gcs_tools.link.tlog import f\n",
+        "gcs_tools/results/report.py": "from gcs_tools.mission import main\n",
+        "gcs_tools/mission.py": "from gcs_tools.run import ports\n",
+        "gcs_tools/mavproxy/auv.py": "import gcs_tools.link.tlog\n",
+        "gcs_tools/sweeps/task.py": "from gcs_tools.results.report import r\n",
+    })
+    for pkg in ("link", "run", "results", "mavproxy", "sweeps"):
+        (root / "gcs_tools" / pkg / "__init__.py").touch()
+    assert gcs_floor_violations(import_graph(root, ("gcs_tools",))) == [
+        "gcs_tools.link.tlog (link) imports gcs_tools.run.ports (run)",
+        "gcs_tools.mavproxy.auv (mavproxy) imports gcs_tools.link.tlog (link)",
+        "gcs_tools.results.report imports the command gcs_tools.mission"]
+    (root / "gcs_tools" / "mission.py").write_text(
+        '"""doc"""\nimport sys\n\ndef main():\n    pass\n')
+    (root / "gcs_tools" / "fleet.py").write_text(
+        '"""doc"""\nimport sys\n\nif __name__ == "__main__":\n'
+        '    from gcs_tools.run.fleet import main\n\n    sys.exit(main())\n')
+    assert bulky_commands(root) == ["mission.py:4"]
+
+
 # -- the vehicle keeps a modem, the simulated world the medium (issue 23) ---------------------
 SIMULATOR_ONLY = ("comms.link_model", "comms.acoustic", "comms.medium", "plant_sim")
 """What decides a packet's fate (the link models, the acoustic physics, the medium): the
@@ -236,28 +351,29 @@ def test_checker_finds_the_plant_reaching_the_autopilot_through_a_shared_package
         "plant_sim/world.py": "from scenario.loader import load\n",
         "scenario/loader.py": "def load():\n    from autopilot.path import X\n",
         "autopilot/path.py": "X = 1\n",
-        "comms/bus.py": "from . import payload\nfrom gcs_tools import client\n",
+        "comms/bus.py": "from . import payload\nfrom gcs_tools.link import client\n",
         "comms/payload.py": "",
-        "gcs_tools/client.py": "",
+        "gcs_tools/link/client.py": "",
     })
     problems = layering_violations(import_graph(root, ("plant_sim", "scenario", "autopilot",
                                                        "comms", "gcs_tools")))
     assert any(p.startswith("plant_sim.world reaches autopilot.path: plant_sim.world -> "
                             "scenario.loader -> autopilot.path") for p in problems), problems
     assert any(p.startswith("scenario.loader reaches autopilot.path") for p in problems)
-    assert any(p.startswith("comms.bus reaches gcs_tools.client") for p in problems)
+    assert any(p.startswith("comms.bus reaches gcs_tools.link.client") for p in problems)
     assert not any(p.startswith("comms.bus reaches comms.payload") for p in problems)
 
 
 def test_checker_finds_cycles_of_any_length(tmp_path):
     root = _tree(tmp_path, {
-        "gcs_tools/plots.py": "from gcs_tools.report import r\n",
-        "gcs_tools/report.py": "from gcs_tools import analysis\n",
-        "gcs_tools/analysis.py": "import gcs_tools.plots\n",
-        "gcs_tools/ok.py": "from gcs_tools.analysis import a\n",
+        "gcs_tools/results/plots.py": "from gcs_tools.results.report import r\n",
+        "gcs_tools/results/report.py": "from gcs_tools.results import analysis\n",
+        "gcs_tools/results/analysis.py": "import gcs_tools.results.plots\n",
+        "gcs_tools/results/ok.py": "from gcs_tools.results.analysis import a\n",
     })
     cycles = import_cycles(import_graph(root, ("gcs_tools",)))
-    assert cycles == [["gcs_tools.analysis", "gcs_tools.plots", "gcs_tools.report"]]
+    assert cycles == [["gcs_tools.results.analysis", "gcs_tools.results.plots",
+                       "gcs_tools.results.report"]]
 
 
 def _unlisted(package_dir: Path, dotted: str) -> list[str]:

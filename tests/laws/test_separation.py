@@ -1,7 +1,7 @@
 """Safety: the planned separation the loader checks (scenario.separation), the note on a
 sharp-corner fallback (scenario.turns.sharp_corner_note), the plant's watch of the true
 separation (plant_sim.separation), its STATUSTEXT texts (comms.safety_text) and summary.json's
-``safety`` from them (gcs_tools.safety_report)."""
+``safety`` from them (gcs_tools.results.safety_report)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import yaml
 
 from comms.config import ConfigError
 from comms.safety_text import SafetyText, parse
-from gcs_tools.safety_report import (
+from gcs_tools.results.safety_report import (
     format_safety,
     safety_status,
     safety_summary,

@@ -1,5 +1,5 @@
 """Turn arcs (geometry.turn_path, autopilot.turn_tracker), the scenario's turn_radius checks and
-the formation-shape figures (gcs_tools.shape), against their geometry."""
+the formation-shape figures (gcs_tools.results.corner_figures), against their geometry."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from autopilot.path import PathTracker
 from autopilot.turn_tracker import TurnTracker, make_tracker, turn_problem
 from comms.config import ConfigError
-from gcs_tools.analysis import Track
-from gcs_tools.shape import shape_figures
+from gcs_tools.results.analysis import Track
+from gcs_tools.results.corner_figures import corner_figures
 from geometry.path import Path
 from geometry.rotations import euler_to_rotation
 from geometry.turn_path import Arc, TurnPath, locate_series, speed_factor
@@ -173,12 +173,12 @@ def test_shape_figures_of_a_rigid_turn() -> None:
     tp = TurnPath(Path(sc.path), 40.0)
     t = np.arange(0.0, 600.0, 0.5)
     tracks = {1: _track(1, tp, -12.0, 1.5, t), 2: _track(2, tp, 12.0, 1.5, t)}
-    fig = shape_figures(tracks, sc)
+    fig = corner_figures(tracks, sc)
     assert fig["turns"]["samples"] > 0 and fig["straight"]["samples"] > 0
     assert fig["turns"]["max_distance_deviation_m"] < 0.1  # sampling of the curve only
     assert fig["turns"]["min_separation_ratio"] > 0.99
     assert fig["straight"]["max_formation_error_m"] < 0.1
     # A vehicle that keeps its old line through the corner breaks the shape.
     lagging = _track(2, TurnPath(Path(sc.path), 0.0), 12.0, 1.5, t)
-    bad = shape_figures({1: tracks[1], 2: lagging}, sc)
+    bad = corner_figures({1: tracks[1], 2: lagging}, sc)
     assert bad["turns"]["max_distance_deviation_m"] > 3.0

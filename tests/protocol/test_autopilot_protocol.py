@@ -16,7 +16,7 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.ports import PortAllocator
+from gcs_tools.run.ports import PortAllocator
 from tests.helpers import ROOT
 
 ORIGIN = (63.44, 10.40)

@@ -19,7 +19,7 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.fleet import Fleet
+from gcs_tools.run.fleet import Fleet
 from tests.protocol.test_autopilot_protocol import Gcs, _local
 from tests.protocol.test_client_requests import _item, _text
 

@@ -1,4 +1,4 @@
-"""The ground station's receive path (gcs_tools.client.VehicleLink): every frame goes
+"""The ground station's receive path (gcs_tools.link.client.VehicleLink): every frame goes
 to the tlog as received, only the messages something reads are decoded, frame listeners get
 raw payloads, and datagrams the fast path does not take still get pymavlink's parser."""
 
@@ -13,9 +13,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.client import VehicleLink, message_ids
-from gcs_tools.progress import TIMED, LiveState
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.link.client import VehicleLink, message_ids
+from gcs_tools.link.tlog import TlogWriter
+from gcs_tools.run.progress import TIMED, LiveState
 
 
 def _wait(cond, timeout: float = 10.0) -> None:

@@ -29,7 +29,7 @@ import yaml
 from pymavlink import mavutil
 
 from autopilot.params import PARAM_DEFS
-from gcs_tools.fleet import Fleet
+from gcs_tools.run.fleet import Fleet
 from geometry.geodesy import Origin
 from geometry.path import Path as MissionPath
 from geometry.path import cross_track_errors

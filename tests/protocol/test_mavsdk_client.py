@@ -86,7 +86,7 @@ def test_mavsdk_params_mission_arm_start_mode_and_motion(tmp_path: Path) -> None
     from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
-    from gcs_tools.fleet import Fleet
+    from gcs_tools.run.fleet import Fleet
 
     scenario = tmp_path / "sc.yaml"
     scenario.write_text(yaml.safe_dump({
@@ -181,9 +181,9 @@ def test_formation_uploaded_by_mavsdk_flies_as_the_mission_runners(tmp_path: Pat
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.mission_raw import MissionRaw
 
-    from gcs_tools.analysis import formation_error, load_tracks
-    from gcs_tools.client import VehicleLink
-    from gcs_tools.tlog import TlogWriter
+    from gcs_tools.link.client import VehicleLink
+    from gcs_tools.link.tlog import TlogWriter
+    from gcs_tools.results.analysis import formation_error, load_tracks
     from scenario.loader import load_scenario
     from tests.helpers.e2e import SCENARIOS
 

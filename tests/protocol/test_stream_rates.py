@@ -12,7 +12,7 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.ports import PortAllocator
+from gcs_tools.run.ports import PortAllocator
 from tests.helpers import ROOT
 from tests.protocol.test_autopilot_protocol import ORIGIN, Gcs, _local, stop, wait_for_origin
 

@@ -11,7 +11,7 @@ import pytest
 from comms.acoustic.__main__ import main
 from comms.acoustic.physics import reach_m
 from comms.config import AcousticConfig
-from gcs_tools import acoustic_study
+from gcs_tools.sweeps import acoustic_study
 from tests.helpers import ROOT
 
 SCENARIO = ROOT / "scenarios" / "acoustic-physics.yaml"  # comms.max_range: 1500

@@ -1,5 +1,6 @@
-"""The MAVLink client (gcs_tools.client.VehicleLink) against a fake vehicle: mission upload and
-download, parameters, commands, timeouts, listeners; and the --gcs-out relay (gcs_tools.forward)."""
+"""The MAVLink client (gcs_tools.link.client.VehicleLink) against a fake vehicle: mission upload and
+download, parameters, commands, timeouts, listeners; and the --gcs-out relay
+(gcs_tools.link.forward)."""
 
 from __future__ import annotations
 
@@ -14,15 +15,15 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.client import (
+from gcs_tools.link.client import (
     CommandError,
     LinkTimeout,
     MissionError,
     ParamRefused,
     VehicleLink,
 )
-from gcs_tools.configure import mission_mismatch
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.link.tlog import TlogWriter
+from gcs_tools.run.configure import mission_mismatch
 from tests.helpers.standins import FakeVehicle
 
 M = mavlink
@@ -147,7 +148,7 @@ def test_timeouts_name_the_vehicle() -> None:
 def test_gcs_out_relays_both_ways() -> None:
     """Everything the links receive goes to the other station; its messages go to the
     vehicle they target (all of them for target 0)."""
-    from gcs_tools.forward import GcsForwarder, parse_udpout
+    from gcs_tools.link.forward import GcsForwarder, parse_udpout
 
     assert parse_udpout("udpout:127.0.0.1:14550") == ("127.0.0.1", 14550)
     with pytest.raises(ValueError):
@@ -212,7 +213,7 @@ def test_heartbeats_come_fast_until_the_vehicle_answers() -> None:
     (an autopilot still starting misses the first); then one a second. Three heartbeats of a
     silent vehicle's link take 0.4 s (at 1 Hz they would take 2 s); once the vehicle has
     answered, the next comes about a second later."""
-    from gcs_tools.transport import FIRST_CONTACT_PERIOD
+    from gcs_tools.link.transport import FIRST_CONTACT_PERIOD
 
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(("127.0.0.1", 0))

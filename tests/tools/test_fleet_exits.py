@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.fleet import FLEET_HOLD_TIMEOUT, Fleet, parse_args
-from gcs_tools.launch import Launcher
-from gcs_tools.run_options import EXIT_FAILED, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
+from gcs_tools.run.fleet import FLEET_HOLD_TIMEOUT, Fleet, parse_args
+from gcs_tools.run.launch import Launcher
+from gcs_tools.run.options import EXIT_FAILED, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
 from tests.helpers import ROOT
 from tests.helpers.e2e import lean_pair
 

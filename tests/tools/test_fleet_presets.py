@@ -15,8 +15,8 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.client import VehicleLink
-from gcs_tools.fleet import Fleet
+from gcs_tools.link.client import VehicleLink
+from gcs_tools.run.fleet import Fleet
 from scenario.loader import load_scenario
 from scenario.parameters import vehicle_parameters
 from tests.helpers import ROOT

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import yaml
 
-from gcs_tools.launch import Launcher
-from gcs_tools.ports import plan_ports
-from gcs_tools.run_options import RunOptions
+from gcs_tools.run.launch import Launcher
+from gcs_tools.run.options import RunOptions
+from gcs_tools.run.ports import plan_ports
 from scenario.defaults import TUNABLES
 from scenario.loader import load_scenario
 from scenario.parameters import vehicle_parameters

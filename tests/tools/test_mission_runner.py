@@ -1,4 +1,4 @@
-"""The mission runner (gcs_tools.runner.Run) with stand-in plant and autopilot processes
+"""The mission runner (gcs_tools.run.runner.Run) with stand-in plant and autopilot processes
 (tests/helpers/standins.py), since it must not need the real ones: a whole run, a process that
 dies or never comes up, signals, refusals, JSON mode, attach mode (--no-spawn), CPU layout."""
 
@@ -20,12 +20,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools import placement
-from gcs_tools.launch import Launcher
-from gcs_tools.ports import PortAllocator
-from gcs_tools.processes import ProcessExited, ProcessGroup
-from gcs_tools.run_options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
-from gcs_tools.runner import Run
+from gcs_tools.run import placement
+from gcs_tools.run.launch import Launcher
+from gcs_tools.run.options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
+from gcs_tools.run.ports import PortAllocator
+from gcs_tools.run.processes import ProcessExited, ProcessGroup
+from gcs_tools.run.runner import Run
 from scenario.loader import load_scenario
 from scenario.model import FormationSpec, Scenario
 from tests.helpers import ROOT as REPO
@@ -160,7 +160,7 @@ def test_run_completes_with_stand_ins(
     assert state["mission"] == [[0.0, 0.0, 50.0], [3000.0, 0.0, 50.0]]
     assert state["params"]["FORM_DY"] == 10.0 and state["params"]["FORM_G_2"] == 4.0
     assert state["armed"] is True
-    # Each vehicle's process ran on the CPUs gcs_tools.placement gave it, unless another pinned
+    # Each vehicle's process ran on the CPUs gcs_tools.run.placement gave it, unless another pinned
     # run on this machine (a second test suite) held the layout: then on all of ours.
     plan = placement.plan(sorted(own_cpus), [1, 2])
     if "holds this machine's CPU layout" in text:

@@ -24,9 +24,9 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.analysis import load_tracks
-from gcs_tools.fleet import Fleet
-from gcs_tools.ports import PortAllocator
+from gcs_tools.results.analysis import load_tracks
+from gcs_tools.run.fleet import Fleet
+from gcs_tools.run.ports import PortAllocator
 from geometry.geodesy import Origin
 from scenario.loader import load_scenario
 from scenario.waypoints import format_wpl, from_ned
@@ -120,7 +120,7 @@ def test_monitor_watches_a_realtime_run_without_disturbing_it(tmp_path: Path) ->
 
 
 def test_attach_mode_runs_vehicles_started_by_hand(tmp_path: Path) -> None:
-    """The plant and autopilots from gcs_tools.fleet (as a user would start them by hand);
+    """The plant and autopilots from gcs_tools.run.fleet (as a user would start them by hand);
     the scenario's path is a QGC WPL 110 file heading north-east at 25 m."""
     origin = Origin(63.44, 10.40)
     line = [(0.0, 0.0, 25.0), (1200.0, 1200.0, 25.0)]

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.monitor import run_finished
-from gcs_tools.run_options import EXIT_OK, RUN_ENDED
+from gcs_tools.run.monitor import run_finished
+from gcs_tools.run.options import EXIT_OK, RUN_ENDED
 from tests.helpers import ROOT
 from tests.tools.test_mission_runner import FakeLauncher, _run
 

@@ -1,4 +1,4 @@
-"""CPU placement of a run's processes (gcs_tools.placement): the layout rule, and pinning."""
+"""CPU placement of a run's processes (gcs_tools.run.placement): the layout rule, and pinning."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from gcs_tools import placement
+from gcs_tools.run import placement
 
 
 def test_paper_layout_on_two_cpus() -> None:
@@ -70,7 +70,7 @@ def test_one_run_at_a_time_claims_the_layout(tmp_path) -> None:
     again = placement.claim_layout(str(tmp_path))
     assert again is not None and again >= 0
     os.close(again)
-    code = ("import sys, time; from gcs_tools import placement\n"
+    code = ("import sys, time; from gcs_tools.run import placement\n"
             f"fd = placement.claim_layout({str(tmp_path)!r}); print(fd is not None, flush=True)\n"
             "time.sleep(60)\n")
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)

@@ -15,9 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from gcs_tools.analysis import RunLog, Track  # noqa: E402
-from gcs_tools.plots import plot_run, trajectory  # noqa: E402
-from gcs_tools.shape_plot import draw_shape  # noqa: E402
+from gcs_tools.results.analysis import RunLog, Track  # noqa: E402
+from gcs_tools.results.corner_plot import draw_shape  # noqa: E402
+from gcs_tools.results.plots import plot_run, trajectory  # noqa: E402
 from geometry.path import Path as MissionPath  # noqa: E402
 from geometry.turn_path import TurnPath  # noqa: E402
 from scenario.loader import parse_scenario  # noqa: E402

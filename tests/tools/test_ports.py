@@ -1,4 +1,4 @@
-"""Port planning of a run (gcs_tools.ports): the contract layout, and free ports drawn below the
+"""Port planning of a run (gcs_tools.run.ports): the contract layout, and free ports drawn below the
 ephemeral range."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools import ports
-from gcs_tools.ports import PortAllocator, VehiclePorts, plan_ports
+from gcs_tools.run import ports
+from gcs_tools.run.ports import PortAllocator, VehiclePorts, plan_ports
 
 M = mavlink
 
@@ -80,7 +80,7 @@ def test_plan_ports_contract_and_auto() -> None:
 
 def test_a_port_drawn_by_one_process_is_not_drawn_by_another_until_it_exits() -> None:
     """Two runs started at once must not both get a port that neither has bound yet: the
-    allocator of another process skips a port this one holds (gcs_tools.ports.reserve), and
+    allocator of another process skips a port this one holds (gcs_tools.run.ports.reserve), and
     gets it once this one has exited; within one process two allocators never share one."""
     import subprocess
     import sys
@@ -90,7 +90,7 @@ def test_a_port_drawn_by_one_process_is_not_drawn_by_another_until_it_exits() ->
     with _bind_below_ephemeral(ports.LOWEST_PORT + 500) as probe:
         port = probe.getsockname()[1]
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from gcs_tools import ports; "
+        [sys.executable, "-c", "import sys; from gcs_tools.run import ports; "
          f"print(ports.reserve({port}), flush=True); sys.stdin.read()"],
         cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:

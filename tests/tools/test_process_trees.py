@@ -1,5 +1,5 @@
 """Issue 13: every tool stops every process it started on SIGTERM/SIGINT, and its children die
-with it even when it is SIGKILLed (gcs_tools.processes: PR_SET_PDEATHSIG)."""
+with it even when it is SIGKILLed (gcs_tools.run.processes: PR_SET_PDEATHSIG)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.processes import popen
+from gcs_tools.run.processes import popen
 from tests.helpers.e2e import ROOT, SCENARIOS
 from tests.helpers.proctree import cmdlines, gone_within, kill_all, watch_tree
 
@@ -68,9 +68,9 @@ def test_fleet_leaves_no_process(tmp_path, sig):
 
 
 def test_popen_child_dies_with_its_parent_thread_exit(tmp_path):
-    """A child started through gcs_tools.processes.popen by a process that is SIGKILLed."""
+    """A child started through gcs_tools.run.processes.popen by a process that is SIGKILLed."""
     code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
-            "from gcs_tools.processes import popen\n"
+            "from gcs_tools.run.processes import popen\n"
             "popen([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
             "time.sleep(120)\n")
     parent = popen([sys.executable, "-c", code])

@@ -1,4 +1,4 @@
-"""The process manager (gcs_tools.processes): children and grandchildren stopped on exit, on an
+"""The process manager (gcs_tools.run.processes): children and grandchildren stopped on exit, on an
 exception and on a signal; an unexpected exit reported with its code and log tail."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.processes import ProcessExited, ProcessGroup
+from gcs_tools.run.processes import ProcessExited, ProcessGroup
 from tests.helpers import ROOT as REPO
 from tests.helpers import process_alive
 
@@ -69,7 +69,7 @@ def test_unexpected_exit_is_reported_with_code_and_log_tail(tmp_path: Path) -> N
 RUNNER = """
 import sys, time
 from pathlib import Path
-from gcs_tools.processes import ProcessGroup
+from gcs_tools.run.processes import ProcessGroup
 try:
     with ProcessGroup(Path(sys.argv[1])) as group:
         for k in range(3):

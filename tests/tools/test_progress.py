@@ -1,4 +1,4 @@
-"""The live status line of a run (gcs_tools.progress): on a terminal and in a log."""
+"""The live status line of a run (gcs_tools.run.progress): on a terminal and in a log."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ M = mavlink
 
 
 def test_status_line_on_a_terminal_and_in_a_log() -> None:
-    from gcs_tools.progress import LiveState, StatusLine
+    from gcs_tools.run.progress import LiveState, StatusLine
 
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     wall = [0.0]

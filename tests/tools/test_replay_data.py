@@ -1,5 +1,5 @@
-"""The replay's data (gcs_tools.replay_data), the page's file (gcs_tools.replay), the live feed
-(gcs_tools.live) and the export's pure parts (gcs_tools.export), against the math, on
+"""The replay's data (gcs_tools.results: replay_data), the page's file (replay), the live
+feed (live) and the export's pure parts (export), against the math, on
 synthetic tables and tlogs: no processes, a few seconds. The real runs in a real browser are
 tests/e2e/test_browser.py."""
 
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.analysis import RunLog, Track
-from gcs_tools.export import gpx, quaternion
-from gcs_tools.live import LiveFeed, LiveServer
-from gcs_tools.replay import page, write_index
-from gcs_tools.replay_data import (
+from gcs_tools.results.analysis import RunLog, Track
+from gcs_tools.results.export import gpx, quaternion
+from gcs_tools.results.live import LiveFeed, LiveServer
+from gcs_tools.results.replay import page, write_index
+from gcs_tools.results.replay_data import (
     decimation,
     link_rates,
     path_points,

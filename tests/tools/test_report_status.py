@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools import report
-from gcs_tools.run_options import EXIT_SIGINT
+from gcs_tools.results import report
+from gcs_tools.run.options import EXIT_SIGINT
 from tests.tools.test_mission_runner import SLEEPER, FakeLauncher, _InterruptedRun, _run
 
 

@@ -1,4 +1,4 @@
-"""The sweep (gcs_tools.sweep, sweep_task, sweep_cluster, sweep_stats): planning, validation
+"""The sweep (gcs_tools.sweeps: sweep, task, cluster, stats): planning, validation
 before anything starts, statistics and the report, resuming, progress; two tiny real runs in
 parallel on this machine, then the same command again (resumed). The Dask cluster, a killed
 worker and SIGTERM: tests/tools/test_sweep_cluster.py."""
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs_tools import sweep, sweep_stats, sweep_task
-from gcs_tools.sweep_cluster import Progress
+from gcs_tools.sweeps import stats, sweep, task
+from gcs_tools.sweeps.cluster import Progress
 from scenario.loader import parse_scenario
 from tests.helpers import ROOT
 from tests.helpers.e2e import lean_pair
@@ -146,7 +146,7 @@ def test_summary_percentiles_and_success_rate():
     rows = [_row(0.0, k, 0.1 * k, 0.05 * k) for k in range(1, 11)]
     rows += [_row(0.5, 1, 0.2, 0.6), _row(0.5, 2, 0.2, 0.1), _row(0.5, 3, None, None, 1),
              _row(0.5, 4, 1.5, 0.1)]
-    summary = sweep_stats.summarize(rows, ["comms.loss.p"])
+    summary = stats.summarize(rows, ["comms.loss.p"])
     assert [s["comms.loss.p"] for s in summary] == [0.0, 0.5]
     a, b = summary
     f = [0.05 * k for k in range(1, 11)]
@@ -167,16 +167,16 @@ def test_report_tables_and_plots(tmp_path):
             for p in (0.0, 0.3) for u in (1.5, 2.0) for k in (1, 2, 3)]
     rows.append({**_row(0.3, 4, None, None, "not run"), "speed": 2.0})
     keys = ["comms.loss.p", "speed"]
-    summary = sweep_stats.summarize(rows, keys)
+    summary = stats.summarize(rows, keys)
     assert len(summary) == 4
-    sweep_stats.write_summary(summary, tmp_path / "sweep_summary.csv")
+    stats.write_summary(summary, tmp_path / "sweep_summary.csv")
     back = list(csv.DictReader(open(tmp_path / "sweep_summary.csv")))
     assert float(back[0]["formation_error_m_median"]) == pytest.approx(0.2)
-    assert sweep_stats.band_plot(summary, keys, "formation_error_m", tmp_path / "band.png")
-    assert sweep_stats.heatmap(summary, keys, "success_rate", tmp_path / "heat.png")
-    assert not sweep_stats.heatmap(summary, keys[:1], "success_rate", tmp_path / "no.png")
-    assert not sweep_stats.band_plot(summary, keys, "loss_ratio", tmp_path / "none.png")
-    sweep_stats.write_report(tmp_path / "r.md", command="python -m gcs_tools.sweep x",
+    assert stats.band_plot(summary, keys, "formation_error_m", tmp_path / "band.png")
+    assert stats.heatmap(summary, keys, "success_rate", tmp_path / "heat.png")
+    assert not stats.heatmap(summary, keys[:1], "success_rate", tmp_path / "no.png")
+    assert not stats.band_plot(summary, keys, "loss_ratio", tmp_path / "none.png")
+    stats.write_report(tmp_path / "r.md", command="python -m gcs_tools.sweep x",
                              where="here", keys=keys, rows=rows, summary=summary, window=15.0,
                              plots=["band.png", "heat.png"], wall_s=36.0, ran=12, skipped=0)
     md = (tmp_path / "r.md").read_text()
@@ -190,10 +190,10 @@ def test_report_tables_and_plots(tmp_path):
 
 
 def test_plot_limits_do_not_magnify_seed_noise():
-    lo, hi = sweep_stats.honest_limits([6.64501, 6.64509])  # 1e-4 m on a 6.6 m error
+    lo, hi = stats.honest_limits([6.64501, 6.64509])  # 1e-4 m on a 6.6 m error
     assert hi - lo >= 0.2 * 6.645 and lo < 6.64501 and hi > 6.64509
-    assert sweep_stats.honest_limits([0.0, 0.5]) == pytest.approx((-0.025, 0.525))
-    lo, hi = sweep_stats.honest_limits([0.0, 0.0])
+    assert stats.honest_limits([0.0, 0.5]) == pytest.approx((-0.025, 0.525))
+    lo, hi = stats.honest_limits([0.0, 0.0])
     assert lo < 0.0 < hi
 
 
@@ -242,7 +242,7 @@ def test_run_folder_travels_as_tar_gz(tmp_path):
     (src / "sub").mkdir(parents=True)
     (src / "telemetry.tlog").write_bytes(bytes(range(256)) * 10)
     (src / "sub" / "plot.png").write_bytes(b"png")
-    sweep_task.unpack(sweep_task.pack(src), tmp_path / "back")
+    task.unpack(task.pack(src), tmp_path / "back")
     assert (tmp_path / "back" / "telemetry.tlog").read_bytes() == bytes(range(256)) * 10
     assert (tmp_path / "back" / "sub" / "plot.png").read_bytes() == b"png"
 
@@ -283,7 +283,7 @@ def test_two_tiny_runs_in_parallel_then_resumed(tmp_path):
         assert not list((out / "runs" / r["run"]).glob("*.png"))  # --no-plots reached it
         # Parallel runs are not pinned to CPUs (each would pin its plant to the same one).
         assert "pinned to CPU" not in (out / "runs" / r["run"] / "mission.log").read_text()
-    if rows[0]["loss_ratio"]:  # summary.json figures (gcs_tools.report), when written
+    if rows[0]["loss_ratio"]:  # summary.json figures (gcs_tools.results.report), when written
         assert float(rows[0]["loss_ratio"]) == 0.0
         assert 0.3 < float(rows[1]["loss_ratio"]) < 0.7
     assert (out / "sweep_loss_ratio.png").stat().st_size > 1000

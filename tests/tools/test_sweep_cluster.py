@@ -17,7 +17,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from gcs_tools.ports import PortAllocator
+from gcs_tools.run.ports import PortAllocator
 from tests.helpers.e2e import lean_pair
 
 DASK = [sys.executable, "-m", "dask"]  # the `dask` command of this Python

@@ -1,4 +1,4 @@
-"""Telemetry logs (gcs_tools.tlog): readable by pymavlink and mavlogdump, and the fast reader
+"""Telemetry logs (gcs_tools.link.tlog): readable by pymavlink and mavlogdump, and the fast reader
 agrees with mavutil."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.link.tlog import TlogWriter
 
 M = mavlink
 
@@ -55,7 +55,7 @@ def _frame(mav: Any, msg: Any) -> bytes:
 def test_read_tlog_agrees_with_mavutil(tmp_path: Path) -> None:
     """The fast reader gives what mavutil gives; it also skips garbage between records
     (without losing the next record, as mavutil does) and stops at a truncated last one."""
-    from gcs_tools.tlog import read_tlog
+    from gcs_tools.link.tlog import read_tlog
 
     mav = M.MAVLink(None, srcSystem=2, srcComponent=1)
     path = tmp_path / "t.tlog"

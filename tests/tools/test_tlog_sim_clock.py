@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from gcs_tools.tlog import SIM_EPOCH, TlogWriter, read_tlog, read_tlog_wall
+from gcs_tools.link.tlog import SIM_EPOCH, TlogWriter, read_tlog, read_tlog_wall
 
 
 def _frames(mav: M.MAVLink, t_ms: int) -> list[bytes]:

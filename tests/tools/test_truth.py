@@ -1,4 +1,4 @@
-"""The run's truth file (plant_sim.truth) read back by the report (gcs_tools.truth), and the
+"""The run's truth file (plant_sim.truth) read back by the report (gcs_tools.results.truth), and the
 navigation figures against it."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs_tools.analysis import Track
-from gcs_tools.truth import nav_errors, navigation_summary, read_truth, truth_columns
+from gcs_tools.results.analysis import Track
+from gcs_tools.results.truth import nav_errors, navigation_summary, read_truth, truth_columns
 from plant_sim import dynamics as dyn
 from plant_sim.truth import TruthLog
 

@@ -1,7 +1,7 @@
 """Launching a run's processes: their command lines (:class:`Launcher`), their environment
-(:func:`child_env`) and their CPUs (:class:`CpuPinning`, over :mod:`gcs_tools.placement`).
+(:func:`child_env`) and their CPUs (:class:`CpuPinning`, over :mod:`gcs_tools.run.placement`).
 
-The runner (:mod:`gcs_tools.runner`) and ``gcs_tools.fleet`` start what these describe; a
+The runner (:mod:`gcs_tools.run.runner`) and ``gcs_tools.fleet`` start what these describe; a
 test substitutes a launcher of stand-in processes.
 """
 
@@ -14,13 +14,13 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from comms import hil
-from gcs_tools import placement
-from gcs_tools.ports import LOOPBACK, VehiclePorts
-from gcs_tools.processes import ManagedProcess
-from gcs_tools.run_options import RunOptions
-from gcs_tools.truth import TRUTH_FILE
+from gcs_tools.results.truth import TRUTH_FILE
+from gcs_tools.run import placement
+from gcs_tools.run.options import RunOptions
+from gcs_tools.run.ports import LOOPBACK, VehiclePorts
+from gcs_tools.run.processes import ManagedProcess
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 log = logging.getLogger("mission")
 

@@ -1,14 +1,14 @@
 """What the replay page draws, as plain JSON-ready data: the pure core of
-:mod:`gcs_tools.replay` (the file) and :mod:`gcs_tools.live` (the live view), which share it.
+:mod:`.replay` (the file) and :mod:`.live` (the live view), which share it.
 
-Everything comes from the analysis of the tlog (:mod:`gcs_tools.analysis`: what the GCS
+Everything comes from the analysis of the tlog (:mod:`gcs_tools.results.analysis`: what the GCS
 received), decimated to what the eye needs:
 
 - each vehicle's series (:func:`vehicle_series`), taken from its *table*: the columns of
   ``telemetry.csv`` by their names (``t_s``, ``north_m``, ``east_m``, ``down_m``, ``e_y_m``,
   ``e_z_m``, ``xi_m`` and, with realistic navigation, ``true_north_m``, ``true_east_m``,
   ``true_down_m``: then the page draws the true track beside the believed one);
-  :func:`track_table` makes that table of an :class:`~gcs_tools.analysis.Track` (its truth
+  :func:`track_table` makes that table of an :class:`~gcs_tools.results.analysis.Track` (its truth
   from a ``true_pos`` attribute, (n, 3) NED m, when the analysis has one);
 - the formation's along-track error (spread of x_j - D_xj, the paper's (3.8));
 - the links per second from the cumulative 1 Hz counters (``lnk_rx``, ``lnk_lost`` and the
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_tools.analysis import LINK_CAUSES, RunLog, Track, formation_spread
-from gcs_tools.truth import true_positions
+from gcs_tools.results.analysis import LINK_CAUSES, RunLog, Track, formation_spread
+from gcs_tools.results.truth import true_positions
 from geometry.path import Path, Segment
 from geometry.turn_path import Arc, TurnPath
 from scenario.model import Scenario

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from gcs_tools.forward import parse_udpout
+from gcs_tools.link.forward import parse_udpout
 
 
 def _finite(text: str) -> float:

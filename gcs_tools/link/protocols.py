@@ -1,10 +1,10 @@
 """The MAVLink microservices a ground station uses, as clients over one
-:class:`~gcs_tools.transport.MavlinkTransport`: mission (upload, download), parameters (set
+:class:`~gcs_tools.link.transport.MavlinkTransport`: mission (upload, download), parameters (set
 with read-back, read) and commands (COMMAND_LONG, arm, start).
 
 They follow https://mavlink.io/en/services/ (mission, parameter and command
 microservices), with timeouts and retries; every failure is raised as a
-:class:`~gcs_tools.transport.LinkError` naming the vehicle and the step. The mission items
+:class:`~gcs_tools.link.transport.LinkError` naming the vehicle and the step. The mission items
 are :mod:`comms.mission_item`'s, as the autopilot's mission store and the waypoint files use
 them.
 """
@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pymavlink.dialects.v20 import common as mavlink
 
 from comms.mission_item import MissionItem, encode_item, item_from_message, waypoint
-from gcs_tools.transport import (
+from gcs_tools.link.transport import (
     AUTOPILOT_COMPID,
     GCS_SYSID,
     LinkError,

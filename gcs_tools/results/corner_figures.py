@@ -1,4 +1,4 @@
-"""Figures of a formation on a path with corners, from the tlog's tracks (gcs_tools.analysis).
+"""Figures of a formation on a path with corners, from the tlog's tracks (.analysis).
 
 The reference point's along-path position at time t is the mean of xi_j = x_j - D_xj over the
 vehicles reporting at t. A sample is on a *straight part* when t >= STRAIGHT_AFTER and that
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs_tools.analysis import Track
+from gcs_tools.results.analysis import Track
 from geometry.path import Path
 from geometry.turn_path import TurnPath
 from scenario.model import Scenario
@@ -54,7 +54,7 @@ def _common(tracks: Mapping[int, Track]) -> tuple[np.ndarray, list[Track], list[
     return common, live, [np.searchsorted(k, common) for k in keys]
 
 
-def shape_figures(tracks: Mapping[int, Track], sc: Scenario) -> dict[str, Any]:
+def corner_figures(tracks: Mapping[int, Track], sc: Scenario) -> dict[str, Any]:
     """The ``straight`` and ``turns`` figures of summary.json (module docstring); {} without a
     corner or with fewer than two vehicles."""
     cs = corners(sc)

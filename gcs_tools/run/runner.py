@@ -1,8 +1,8 @@
 """One mission run, phase by phase (:class:`Run`): prepare the run folder, start the
-processes (:mod:`gcs_tools.launch`), connect, configure every vehicle
-(:mod:`gcs_tools.configure`), arm and start, record the telemetry into the tlog until the
+processes (:mod:`gcs_tools.run.launch`), connect, configure every vehicle
+(:mod:`gcs_tools.run.configure`), arm and start, record the telemetry into the tlog until the
 plant exits at the scenario's duration (handling a process or vehicle lost mid-run as
-``--on-loss`` says), stop every child, then write the report (:mod:`gcs_tools.report`).
+``--on-loss`` says), stop every child, then write the report (:mod:`gcs_tools.results.report`).
 
 The command line is ``gcs_tools/mission.py``; ``gcs_tools.fleet`` and ``bench`` drive runs
 too.
@@ -25,24 +25,16 @@ from pymavlink.dialects.v20 import common as mavlink
 from comms import safety_text
 from comms.mavudp import load_signing_key
 from comms.ports import gcs_port
-from gcs_tools.client import LinkError, VehicleLink
-from gcs_tools.configure import arm_vehicle, configure_vehicle
-from gcs_tools.forward import GcsForwarder
-from gcs_tools.launch import CpuPinning, Launcher, autopilot_spin_flag, child_env
-from gcs_tools.live import TYPES as LIVE_TYPES
-from gcs_tools.live import LiveServer
-from gcs_tools.ports import LOOPBACK, VehiclePorts, plan_ports
-from gcs_tools.processes import (
-    ManagedProcess,
-    ProcessExited,
-    ProcessGroup,
-    Terminated,
-    sigterm_raises,
-    tail,
-)
-from gcs_tools.progress import TIMED, LiveState, StatusLine
-from gcs_tools.report import format_summary, write_report
-from gcs_tools.run_options import (
+from gcs_tools.link.client import LinkError, VehicleLink
+from gcs_tools.link.forward import GcsForwarder
+from gcs_tools.link.tlog import TlogWriter
+from gcs_tools.results.live import TYPES as LIVE_TYPES
+from gcs_tools.results.live import LiveServer
+from gcs_tools.results.report import format_summary, write_report
+from gcs_tools.results.safety_report import separation_alert
+from gcs_tools.run.configure import arm_vehicle, configure_vehicle
+from gcs_tools.run.launch import CpuPinning, Launcher, autopilot_spin_flag, child_env
+from gcs_tools.run.options import (
     EXIT_FAILED,
     EXIT_OK,
     EXIT_SIGINT,
@@ -53,8 +45,16 @@ from gcs_tools.run_options import (
     RunFailed,
     RunOptions,
 )
-from gcs_tools.safety_report import separation_alert
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.run.ports import LOOPBACK, VehiclePorts, plan_ports
+from gcs_tools.run.processes import (
+    ManagedProcess,
+    ProcessExited,
+    ProcessGroup,
+    Terminated,
+    sigterm_raises,
+    tail,
+)
+from gcs_tools.run.progress import TIMED, LiveState, StatusLine
 from scenario.model import Scenario
 from scenario.waypoints import format_wpl, from_ned
 from scenario.writer import write_scenario

@@ -23,8 +23,8 @@ from collections.abc import Mapping
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.client import VehicleLink
-from gcs_tools.transport import receive_datagrams
+from gcs_tools.link.client import VehicleLink
+from gcs_tools.link.transport import receive_datagrams
 
 log = logging.getLogger("mission")
 

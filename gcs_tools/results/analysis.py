@@ -25,8 +25,8 @@ from os import PathLike
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.tlog import read_tlog_wall
-from gcs_tools.truth import TRUTH_FILE, read_truth
+from gcs_tools.link.tlog import read_tlog_wall
+from gcs_tools.results.truth import TRUTH_FILE, read_truth
 from geometry.path import CrossTrackError, Path, cross_track_errors
 from geometry.turn_path import TurnPath, locate_series, segment_of
 from scenario.model import Scenario
@@ -78,7 +78,7 @@ class Track:
     wall: np.ndarray = field(default_factory=lambda: _EMPTY)  # wall s when received
     true_pos: np.ndarray | None = None
     """(n, 3) NED m: the plant's position at each of the track's instants, on the believed
-    tracks of a run that navigated on its sensors (gcs_tools.replay_data.with_truth)."""
+    tracks of a run that navigated on its sensors (gcs_tools.results.replay_data.with_truth)."""
 
     @property
     def e_norm(self) -> np.ndarray:
@@ -107,7 +107,7 @@ class RunLog:
     statustexts: list[tuple[float, int, int, str]]  # (wall s, sysid, severity, text)
     wall_span: tuple[float, float]  # first and last record of the tlog, wall s
     believed: dict[int, Track] = field(default_factory=dict)  # what the vehicles reported
-    truth: dict[int, Track] = field(default_factory=dict)  # the plant's (gcs_tools.truth)
+    truth: dict[int, Track] = field(default_factory=dict)  # the plant's (gcs_tools.results.truth)
     """The headline ``tracks`` are the believed ones with ``navigation: ideal`` (the paper's
     assumption: they are the truth), the true ones with ``ins``; ``truth`` is empty without
     a truth file."""
@@ -221,7 +221,7 @@ def _track(sysid: int, r: _Raw, path: Path | TurnPath, offset: Sequence[float]) 
     )  # fmt: skip
 
 
-# The live view (gcs_tools.live) fills the same samples as the GCS receives them.
+# The live view (gcs_tools.results.live) fills the same samples as the GCS receives them.
 RawSamples = _Raw
 track_of = _track
 

@@ -29,7 +29,7 @@ from typing import Any, TextIO
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from gcs_tools import sweep_task
+from gcs_tools.sweeps import task
 
 CPU = "CPU"
 CONNECT_TIMEOUT = 30.0  # wall s to reach the scheduler
@@ -118,7 +118,7 @@ class Runner:
 
     def submit(self, jobs: list[dict[str, Any]]) -> dict[Any, dict[str, Any]]:
         """Submit every job; {future: job}."""
-        return {self.client.submit(sweep_task.run, job, key=f"sweep-{job['sweep']}-{job['tag']}",
+        return {self.client.submit(task.run, job, key=f"sweep-{job['sweep']}-{job['tag']}",
                                    pure=False, resources=self.resources): job for job in jobs}
 
     def finished(self, pending: dict[Any, dict[str, Any]]
@@ -167,8 +167,8 @@ class Runner:
         """Stop the sweep's runs on every worker, hand over the results that still come within
         the stop grace (runs stopped mid-way come back marked), cancel the rest."""
         with contextlib.suppress(Exception):
-            self.client.run(sweep_task.stop, sweep, on_error="ignore")
-        deadline = time.monotonic() + sweep_task.STOP_GRACE + 10.0
+            self.client.run(task.stop, sweep, on_error="ignore")
+        deadline = time.monotonic() + task.STOP_GRACE + 10.0
         while pending and time.monotonic() < deadline:
             for job, result in self.finished(pending):
                 on_result(job, result)

@@ -4,12 +4,12 @@
 - ``plot_velocity.png``: (b) inertial x-velocity dx_j/dt of each vehicle (for a path that is
   not along north: the velocity along the current path segment, labelled so);
 - ``plot_xy.png``: (c) the horizontal trajectories as a map (east to the right, north up, equal
-  scale: gcs_tools.map_view, as every map view of the tools; the paper's Fig. 3.4(c) puts its x
+  scale: .map_view, as every map view of the tools; the paper's Fig. 3.4(c) puts its x
   axis, north here, horizontal) over the reference path and each vehicle's own path, with the turn
   arcs the vehicles fly on a path with corners;
 - ``plot_depth.png``: depth of each vehicle with its own line's depth;
 - ``plot_formation.png``: the along-track formation error (spread of x_j - D_xj);
-- ``plot_shape.png`` (a path with corners only): gcs_tools.shape_plot's figure;
+- ``plot_shape.png`` (a path with corners only): gcs_tools.results.corner_plot's figure;
 - ``plot_overview.png``: all five on one page.
 """
 
@@ -26,15 +26,15 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from PIL import Image  # noqa: E402  (matplotlib's own image library)
 
-from gcs_tools.analysis import (  # noqa: E402
+from gcs_tools.results.analysis import (  # noqa: E402
     CROSS_TRACK_SETTLED,
     FORMATION_SETTLED,
     RunLog,
     Track,
     formation_spread,
 )
-from gcs_tools.map_view import MAP_XLABEL, MAP_YLABEL, map_xy  # noqa: E402
-from gcs_tools.shape import corners  # noqa: E402
+from gcs_tools.results.corner_figures import corners  # noqa: E402
+from gcs_tools.results.map_view import MAP_XLABEL, MAP_YLABEL, map_xy  # noqa: E402
 from geometry.path import Path as MissionPath  # noqa: E402
 from scenario.model import Scenario  # noqa: E402
 from scenario.separation import planned_path  # noqa: E402
@@ -226,7 +226,7 @@ def plot_run(run: RunLog, sc: Scenario, out_dir: Path) -> list[Path]:
         Image.fromarray(np.ascontiguousarray(pixels[y0:y1, x0:x1])).save(out_dir / name)
         written.append(out_dir / name)
     if corners(sc):  # a path with corners: the formation's shape through them
-        from gcs_tools.shape_plot import save_shape
+        from gcs_tools.results.corner_plot import save_shape
 
         written.append(save_shape(run, sc, out_dir / "plot_shape.png"))
     Image.fromarray(np.ascontiguousarray(pixels)).save(out_dir / "plot_overview.png")

@@ -11,9 +11,9 @@ from collections.abc import Callable, Sequence
 from pymavlink.dialects.v20 import common as mavlink
 
 from comms.mission_item import LOCAL_INT_SCALE, MissionItem
-from gcs_tools.client import CommandError, VehicleLink
-from gcs_tools.protocols import float32
-from gcs_tools.run_options import POLL_PERIOD, RunFailed
+from gcs_tools.link.client import CommandError, VehicleLink
+from gcs_tools.link.protocols import float32
+from gcs_tools.run.options import POLL_PERIOD, RunFailed
 from scenario.model import Scenario
 from scenario.parameters import vehicle_parameters
 

@@ -39,7 +39,7 @@ import numpy as np
 import yaml
 
 from comms.hil import SPIN_ENV
-from gcs_tools.launch import REPO_ROOT, child_env
+from gcs_tools.run.launch import REPO_ROOT, child_env
 
 MISSION = REPO_ROOT / "gcs_tools" / "mission.py"
 FIGURES = ("final_cross_track_m", "formation_error_m", "formation_speed_m_s", "loss_ratio",
@@ -62,12 +62,12 @@ _stopped: set[str] = set()
 
 
 def figures(run_dir: Path, window: float) -> dict[str, Any]:
-    """The figures of one run (gcs_tools.sweep's docstring), None where they cannot be
+    """The figures of one run (gcs_tools.sweeps.sweep's docstring), None where they cannot be
     computed; the end window is the run's last ``window`` s. Also ``settle_time_s`` (when the
-    formation error and every cross-track error have settled: gcs_tools.analysis's
+    formation error and every cross-track error have settled: gcs_tools.results.analysis's
     thresholds; None: never) and ``window_start_s``; the end-window figures stay None, and
     ``unsettled`` says why, when the window starts before that."""
-    from gcs_tools.analysis import (
+    from gcs_tools.results.analysis import (
         CROSS_TRACK_SETTLED,
         FORMATION_SETTLED,
         formation_error,
@@ -172,7 +172,7 @@ def _mission(argv: Sequence[str], log: Path, env: dict[str, str], sweep: str,
     """Run mission.py to its end; its exit code, 'timeout' or STOPPED."""
     with open(log, "wb") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "gcs_tools.sweep_task", str(os.getpid()), *argv],
+            [sys.executable, "-m", "gcs_tools.sweeps.task", str(os.getpid()), *argv],
             cwd=log.parent, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
             env=env, start_new_session=True)
     if not _register(sweep, proc):  # stopped between the look before and the start
@@ -249,7 +249,7 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str]) -> None:
-    """``python -m gcs_tools.sweep_task PARENT_PID MISSION ARGS...``: exec mission.py so that
+    """``python -m gcs_tools.sweeps.task PARENT_PID MISSION ARGS...``: exec mission.py so that
     it gets SIGTERM when the thread that started it dies (Linux; elsewhere just exec)."""
     parent, args = int(argv[0]), list(argv[1:])
     with contextlib.suppress(OSError, AttributeError):

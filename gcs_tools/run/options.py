@@ -1,13 +1,13 @@
 """What a mission run is asked to do (:class:`RunOptions`), its exit statuses, and the
-error a failed phase raises: shared by the runner (:mod:`gcs_tools.runner`), the launcher
-(:mod:`gcs_tools.launch`) and the command lines (``mission.py``, ``gcs_tools.fleet``)."""
+error a failed phase raises: shared by the runner (:mod:`gcs_tools.run.runner`), the launcher
+(:mod:`gcs_tools.run.launch`) and the command lines (``mission.py``, ``gcs_tools.fleet``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-from gcs_tools.ports import PortMode
+from gcs_tools.run.ports import PortMode
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -48,7 +48,7 @@ class RunOptions:
     report: bool = True  # write telemetry.csv, summary.json and the plots
     plots: bool = True  # the report's plots too (--no-plots: CSV and summary only)
     loss_timeout: float = LOSS_TIMEOUT  # --no-spawn: silence after which a vehicle is lost
-    pin: bool = True  # pin the processes to CPUs (gcs_tools.placement); --no-pin
+    pin: bool = True  # pin the processes to CPUs (gcs_tools.run.placement); --no-pin
     hold_timeout: float | None = None  # the plant's --hold-timeout (None: the plant's default)
 
 

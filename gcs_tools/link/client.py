@@ -1,6 +1,6 @@
 """A small pymavlink GCS client for one vehicle (MAVLink 2, common dialect): the transport
-(:mod:`gcs_tools.transport`: UDP, heartbeats, the receive thread, the tlog, listeners) with
-the mission, parameter and command clients (:mod:`gcs_tools.protocols`) on top.
+(:mod:`gcs_tools.link.transport`: UDP, heartbeats, the receive thread, the tlog, listeners) with
+the mission, parameter and command clients (:mod:`gcs_tools.link.protocols`) on top.
 
 :class:`VehicleLink` is what the tools use: one object per vehicle, the transport's methods
 and the protocols' steps (``upload_mission``, ``set_param``, ``arm`` ...). Every failure is
@@ -13,7 +13,7 @@ import functools
 from collections.abc import Sequence
 
 from comms.mission_item import MissionItem
-from gcs_tools.protocols import (
+from gcs_tools.link.protocols import (
     CommandClient,
     CommandError,
     MissionClient,
@@ -21,7 +21,7 @@ from gcs_tools.protocols import (
     ParamClient,
     ParamRefused,
 )
-from gcs_tools.transport import (
+from gcs_tools.link.transport import (
     GCS_COMPID,
     GCS_SYSID,
     LinkError,

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.tlog import read_tlog
+from gcs_tools.link.tlog import read_tlog
 
 TRUTH_FILE = "truth.tlog"
 PLANT_SYSID = 200

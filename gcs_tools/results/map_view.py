@@ -1,6 +1,6 @@
 """The one map convention of every plot of the tools: east to the right, north up, equal scale.
 
-plot_xy.png, the overview (gcs_tools.plots) and plot_shape.png (gcs_tools.shape_plot) all draw
+plot_xy.png, the overview (.plots) and plot_shape.png (.corner_plot) all draw
 positions with :func:`map_xy` and label the axes MAP_XLABEL, MAP_YLABEL. (The paper's Fig. 3.4(c)
 puts its x axis, north for the paper's scenario, horizontal; a map is what the other views and a
 chart show.)

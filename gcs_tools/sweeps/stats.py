@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_tools.analysis import CROSS_TRACK_SETTLED, FORMATION_SETTLED
-from gcs_tools.sweep_task import FIGURES, NOT_RUN, STOPPED
+from gcs_tools.results.analysis import CROSS_TRACK_SETTLED, FORMATION_SETTLED
+from gcs_tools.sweeps.task import FIGURES, NOT_RUN, STOPPED
 
 SUCCESS_CROSS_TRACK_M = CROSS_TRACK_SETTLED
 # An axis or colour scale spans at least this fraction of the largest |value| (and at least

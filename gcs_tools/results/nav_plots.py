@@ -17,8 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gcs_tools.analysis import RunLog  # noqa: E402
-from gcs_tools.truth import nav_errors  # noqa: E402
+from gcs_tools.results.analysis import RunLog  # noqa: E402
+from gcs_tools.results.truth import nav_errors  # noqa: E402
 
 DPI = 110
 

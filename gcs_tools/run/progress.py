@@ -1,7 +1,7 @@
 """Live state of a running mission from the vehicles' telemetry, and the status line drawn
 from it (simulated time, real-time factor, worst cross-track and formation errors).
 
-:class:`LiveState` is a :class:`~gcs_tools.client.VehicleLink` frame listener (it reads the
+:class:`LiveState` is a :class:`~gcs_tools.link.client.VehicleLink` frame listener (it reads the
 few fields it needs from the raw payloads, no message objects): it keeps each
 vehicle's latest simulated time (``time_boot_ms``) and its reported ``e_y``, ``e_z`` and
 ``xi`` (``NAMED_VALUE_FLOAT``, autopilot/telemetry.py). The status line shows them as they

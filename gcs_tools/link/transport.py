@@ -1,5 +1,5 @@
 """The GCS side of the UDP MAVLink link to one vehicle: the transport under the protocol
-clients (:mod:`gcs_tools.protocols`), which :class:`gcs_tools.client.VehicleLink` joins.
+clients (:mod:`gcs_tools.link.protocols`), which :class:`gcs_tools.link.client.VehicleLink` joins.
 
 The autopilot binds its GCS port and answers whoever sends to it, so the link
 works like pymavlink's ``udpout:HOST:PORT``: an unbound UDP socket sends to the
@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from comms import mavframe
 from comms.mavudp import new_mavlink, parse_datagram
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.link.tlog import TlogWriter
 
 log = logging.getLogger("mission")
 

@@ -41,7 +41,7 @@ from comms import mavframe
 _STAMP = struct.Struct(">Q")
 SIM_EPOCH = 946_684_800.0  # 2000-01-01T00:00:00Z: "sim" stamps are this + simulated time
 WALL_MARK_PERIOD = 0.01  # wall s between SYSTEM_TIME marks of a "sim" tlog (at most)
-MARK_SYSID, MARK_COMPID = 255, 190  # the ground station's own ids (gcs_tools.transport)
+MARK_SYSID, MARK_COMPID = 255, 190  # the ground station's own ids (gcs_tools.link.transport)
 _TIMED_IDS = frozenset({  # streams whose first payload field is time_boot_ms (uint32)
     mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,

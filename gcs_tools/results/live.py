@@ -1,15 +1,15 @@
-"""The live view: the replay page (:mod:`gcs_tools.replay`) served on
+"""The live view: the replay page (:mod:`gcs_tools.results.replay`) served on
 ``http://127.0.0.1:PORT/`` while a run goes on, fed by what the ground station receives.
 
 ``mission.py SCENARIO --live [PORT]`` (default 8765) and ``python -m gcs_tools.fleet SCENARIO
 --live [PORT]`` start it. :class:`LiveFeed` is a frame listener of the GCS links
-(:meth:`gcs_tools.transport.MavlinkTransport.add_frame_listener`): it keeps each vehicle's
+(:meth:`gcs_tools.link.transport.MavlinkTransport.add_frame_listener`): it keeps each vehicle's
 ``LOCAL_POSITION_NED`` samples (one per ``STEP_MS`` of simulated time, at most
 ``MAX_SAMPLES`` per vehicle: the oldest go first), its link counters (``lnk_*``) and the
 STATUSTEXTs, bounded likewise. :class:`LiveServer` (stdlib ``http.server`` in a daemon thread)
 answers ``/`` with the page and ``/data.json`` with the data of the page, computed from the
-feed by the report's own analysis (:func:`gcs_tools.analysis.track_of`) and
-:func:`gcs_tools.replay_data.replay_data`, at most once per ``MIN_PERIOD`` wall s whoever
+feed by the report's own analysis (:func:`gcs_tools.results.analysis.track_of`) and
+:func:`gcs_tools.results.replay_data.replay_data`, at most once per ``MIN_PERIOD`` wall s whoever
 asks; the page polls it every second. The server is closed with the run.
 """
 
@@ -25,9 +25,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.analysis import RawSamples, RunLog, reference_path, track_of
-from gcs_tools.replay import page
-from gcs_tools.replay_data import replay_data
+from gcs_tools.results.analysis import RawSamples, RunLog, reference_path, track_of
+from gcs_tools.results.replay import page
+from gcs_tools.results.replay_data import replay_data
 from scenario.model import Scenario
 
 DEFAULT_PORT = 8765
@@ -196,7 +196,7 @@ class LiveListener:
         self.links: list[Any] = []
 
     def attach(self, gcs: dict[int, tuple[str, int]]) -> None:
-        from gcs_tools.client import VehicleLink
+        from gcs_tools.link.client import VehicleLink
 
         for j, (host, gcs_port) in gcs.items():
             link = VehicleLink(j, LOOPBACK if host == "0.0.0.0" else host, gcs_port)

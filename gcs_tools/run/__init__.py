@@ -1,0 +1,14 @@
+"""Launching and running a mission: imports :mod:`gcs_tools.link` and :mod:`gcs_tools.results`.
+
+- :mod:`~gcs_tools.run.mission` (the command line of ``python gcs_tools/mission.py``),
+  :mod:`~gcs_tools.run.runner` (a run's phases, recording, losses and restarts),
+  :mod:`~gcs_tools.run.configure` (a vehicle's mission,
+  parameters and arming), :mod:`~gcs_tools.run.progress` (the live status line),
+  :mod:`~gcs_tools.run.options` (what a run is asked to do, exit statuses);
+- :mod:`~gcs_tools.run.launch` (the processes' command lines and CPUs, with
+  :mod:`~gcs_tools.run.placement` and :mod:`~gcs_tools.run.ports`),
+  :mod:`~gcs_tools.run.processes` (child processes that die with their parent);
+- :mod:`~gcs_tools.run.fleet` (``python -m gcs_tools.fleet``: the processes for a ground
+  station of your own) and :mod:`~gcs_tools.run.monitor` (``python -m gcs_tools.monitor``:
+  watch running vehicles, or the run of a mission.py folder).
+"""
