@@ -126,13 +126,15 @@ class StatusLine:
     """Draws the status of a :class:`LiveState` on ``stream`` (see the module docstring)."""
 
     def __init__(self, state: LiveState, duration: float, stream: TextIO,
-                 tty: bool | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+                 tty: bool | None = None, clock: Callable[[], float] = time.monotonic,
+                 skip: set[int] | None = None) -> None:
         self.state = state
         self.duration = duration
         self.stream = stream
         self.tty = stream.isatty() if tty is None else tty
         self.clock = clock
-        self.skip: set[int] = set()  # vehicles lost mid-run
+        # the vehicles lost mid-run (the runner's LossPolicy.lost_ids: this very set)
+        self.skip: set[int] = set() if skip is None else skip
         self.alert = ""  # shown at the end of the line, e.g. the plant's separation violations
         self._rates: deque[tuple[float, float]] = deque()
         self._next_draw = 0.0

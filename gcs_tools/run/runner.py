@@ -1,8 +1,9 @@
 """One mission run, phase by phase (:class:`Run`): prepare the run folder, start the
-processes (:mod:`gcs_tools.run.launch`), connect, configure every vehicle
-(:mod:`gcs_tools.run.configure`), arm and start, record the telemetry into the tlog until the
-plant exits at the scenario's duration (handling a process or vehicle lost mid-run as
-``--on-loss`` says), stop every child, then write the report (:mod:`gcs_tools.results.report`).
+processes or attach to running ones (:mod:`gcs_tools.run.modes`), connect, configure every
+vehicle (:mod:`gcs_tools.run.configure`), arm and start, record the telemetry into the tlog until
+the run's end (handling a process or vehicle lost mid-run as ``--on-loss`` says:
+:mod:`gcs_tools.run.loss`), stop every child, then write the report
+(:mod:`gcs_tools.results.report`).
 
 The command line is ``gcs_tools/mission.py``; ``gcs_tools.fleet`` and ``bench`` drive runs
 too.
@@ -12,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import sys
 import time
@@ -20,11 +20,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from comms import safety_text
 from comms.mavudp import load_signing_key
-from comms.ports import gcs_port
 from gcs_tools.link.client import LinkError, VehicleLink
 from gcs_tools.link.forward import GcsForwarder
 from gcs_tools.link.tlog import TlogWriter
@@ -33,27 +30,20 @@ from gcs_tools.results.live import LiveServer
 from gcs_tools.results.report import format_summary, write_report
 from gcs_tools.results.safety_report import separation_alert
 from gcs_tools.run.configure import arm_vehicle, configure_vehicle
-from gcs_tools.run.launch import CpuPinning, Launcher, autopilot_spin_flag, child_env
+from gcs_tools.run.launch import CpuPinning, Launcher, child_env
+from gcs_tools.run.loss import LossPolicy
+from gcs_tools.run.modes import Attach, Spawn
 from gcs_tools.run.options import (
     EXIT_FAILED,
     EXIT_OK,
     EXIT_SIGINT,
     EXIT_SIGTERM,
-    MAX_RESTARTS,
     POLL_PERIOD,
     RUN_ENDED,
     RunFailed,
     RunOptions,
 )
-from gcs_tools.run.ports import LOOPBACK, VehiclePorts, plan_ports
-from gcs_tools.run.processes import (
-    ManagedProcess,
-    ProcessExited,
-    ProcessGroup,
-    Terminated,
-    sigterm_raises,
-    tail,
-)
+from gcs_tools.run.processes import ProcessExited, ProcessGroup, Terminated, sigterm_raises
 from gcs_tools.run.progress import TIMED, LiveState, StatusLine
 from scenario.model import Scenario
 from scenario.waypoints import format_wpl, from_ned
@@ -64,18 +54,16 @@ SILENCE_WARNING = 10.0  # wall s without any message from a vehicle before sayin
 # STATUSTEXTs printed while recording: whom a held clock waits for (the vehicle repeats it every
 # few seconds), a neighbour's sample that did not come in time (the run may then differ).
 RELAYED_TEXTS = ("Clock held at t=0", "run may differ")  # and the plant's separation reports
-# --no-spawn: nothing to poll but the telemetry.
-END_SLACK = 0.5  # sim s: telemetry this close to the duration means the plant is at its end
-END_QUIET = 1.0  # wall s without a newer sample after that: the plant has exited
-STALL_TIMEOUT = 30.0  # wall s the simulated time may stand still mid-run before giving up
 
 log = logging.getLogger("mission")
 
 
 class Run:
     """One run of a scenario, phase by phase (prepare, start, connect, configure, launch,
-    record, finish), then the report from the tlog.  With ``--no-spawn`` the start phase
-    is skipped and the record phase watches the telemetry instead of the plant process."""
+    record, finish), then the report from the tlog.  Its ``mode`` starts the processes
+    (:class:`Spawn`) or, with ``--no-spawn``, attaches to running vehicles (:class:`Attach`:
+    no start phase, the record phase watches the telemetry instead of the plant process);
+    its ``loss`` policy handles what is lost mid-run."""
 
     def __init__(
         self,
@@ -93,22 +81,21 @@ class Run:
         self.fleet = f"{scenario.name}-{os.getpid()}"
         # Absolute: the children run in the run folder, so a relative --out would not do.
         self.scenario_file = (self.out_dir / "scenario.yaml").absolute()
-        self.ports: dict[int, VehiclePorts] = {}
         self.gcs_addr: dict[int, tuple[str, int]] = {}
         self.procs: ProcessGroup | None = None
-        self.plant: ManagedProcess | None = None
         self.links: dict[int, VehicleLink] = {}
         self.tlog: TlogWriter | None = None
-        self.lost: list[str] = []  # processes (or vehicles) lost mid-run under --on-loss continue
-        self.lost_ids: set[int] = set()
-        self.lost_at: dict[int, float] = {}  # wall time each lost vehicle was found lost
         self._texts_seen: dict[int, int] = {}  # per vehicle: STATUSTEXTs looked at so far
         self._safety_told: set[str] = set()  # the plant's reports, relayed by both of a pair
-        self.restarts: dict[int, int] = {}  # --on-loss restart: restarts per vehicle
         self.pinning = CpuPinning(self.say)  # the processes' CPUs, if pinned
         self.key = (load_signing_key(options.signing_key)
                     if options.signing_key is not None else None)
         self.state = LiveState(scenario.ids)
+        self.loss = LossPolicy(options.on_loss, self.say, self.pinning)
+        self.mode: Spawn | Attach = (
+            Spawn(scenario, options, self.launcher, self.scenario_file, self.fleet,
+                  self.pinning, self.loss, self.say)
+            if options.spawn else Attach(scenario, options, self.state, self.loss))
         # --json keeps stdout for the JSON: the human output goes to stderr then.
         self.human: TextIO = sys.stderr if options.json else sys.stdout
         self.status: StatusLine | None = None
@@ -147,35 +134,8 @@ class Run:
             format_wpl(from_ned(self.scenario.path, self.scenario.origin)),
             encoding="utf-8",
         )
-        if self.options.spawn:
-            self.ports = plan_ports(self.scenario.ids, self.options.ports)
-            self.gcs_addr = {j: (LOOPBACK, p.gcs) for j, p in self.ports.items()}
-            for p in self.ports.values():
-                log.info("vehicle %d ports: plant %d, gcs %d, zenoh %d",
-                         p.sysid, p.plant, p.gcs, p.zenoh)
-        else:
-            given = {j: (host, port) for j, host, port in self.options.vehicles}
-            self.gcs_addr = {j: given.get(j, (LOOPBACK, gcs_port(j))) for j in self.scenario.ids}
-        mode = f"fleet {self.fleet}" if self.options.spawn else "attaching to running vehicles"
-        self.say(f"run {self.scenario.name} -> {self.out_dir} ({mode})")
-
-    def start_processes(self, procs: ProcessGroup) -> None:
-        if self.options.pin:
-            self.pinning.claim(self.scenario.ids)
-        argv = self.launcher.plant(self.scenario_file, self.ports, self.options, self.fleet)
-        log.info("start plant: %s", " ".join(argv))
-        self.plant = procs.start("plant", argv)
-        self.pinning.pin_plant(self.plant)
-        for j in self.scenario.ids:
-            argv = self.launcher.autopilot(
-                j, self.scenario_file, self.ports, self.fleet, self.options,
-                self.scenario.nominal,
-            )
-            argv += autopilot_spin_flag(self.pinning.spin(j))
-            log.info("start autopilot %d: %s", j, " ".join(argv))
-            self.pinning.pin_autopilot(procs.start(f"autopilot-{j}", argv), j)
-        self.say(f"started plant and {len(self.scenario.ids)} autopilot(s)")
-
+        self.gcs_addr = self.mode.addresses()
+        self.say(f"run {self.scenario.name} -> {self.out_dir} ({self.mode.describe()})")
 
     def connect(self, procs: ProcessGroup, tlog: TlogWriter) -> None:
         for j in self.scenario.ids:
@@ -192,13 +152,7 @@ class Run:
         while missing := [j for j, link in self.links.items() if link.last_heartbeat is None]:
             procs.check()
             if time.monotonic() > deadline:
-                if self.options.spawn:
-                    why = "".join(self._log_tail(f"autopilot-{j}") for j in missing)
-                else:
-                    why = "; is `python -m autopilot` running for " + ", ".join(
-                        f"vehicle {j} with its GCS port at {self.gcs_addr[j][0]}:"
-                        f"{self.gcs_addr[j][1]}" for j in missing
-                    ) + "?"
+                why = self.mode.no_heartbeat(missing, self.out_dir)
                 raise RunFailed(
                     f"no HEARTBEAT from vehicle(s) {', '.join(map(str, missing))} within "
                     f"{self.options.heartbeat_timeout:g} s{why}"
@@ -219,127 +173,23 @@ class Run:
         self.say("armed and started every vehicle; recording telemetry")
 
     def _arm(self, link: VehicleLink, procs: ProcessGroup) -> None:
-        hint = "" if self.options.spawn else "; is the plant simulator running?"
-        arm_vehicle(link, procs.check, hint)
+        arm_vehicle(link, procs.check, self.mode.arm_hint)
 
-
-    def _lose(self, sysid: int, name: str, headline: str, details: str = "") -> None:
-        """--on-loss continue: report a lost vehicle once; the others go on."""
-        self.lost.append(name)
-        self.lost_ids.add(sysid)
-        self.lost_at[sysid] = time.monotonic()
-        if self.status is not None:
-            self.status.skip.add(sysid)
-        self.say(f"warning: {headline}; vehicle lost, the others continue")
-        if details:
-            log.warning("%s", details)
-
-    def _check_processes(self, procs: ProcessGroup) -> None:
-        """A dead plant ends the run; a dead autopilot too, unless --on-loss continue. A plant
-        that exited 0 has reached the duration (the normal end, which :meth:`record` takes on
-        its next poll): it may do so between that poll and this check."""
-        for proc in procs.unexpected_exits():
-            if proc is self.plant and proc.returncode == 0:
-                continue
-            if proc is self.plant or self.options.on_loss == "abort":
-                raise ProcessExited(proc)
-            proc.stopping = True  # reported once; the other vehicles go on
-            dead = ProcessExited(proc)
-            sysid = int(proc.name.rpartition("-")[2]) if proc.name.startswith("autopilot-") else 0
-            self._lose(sysid, proc.name, dead.headline(), dead.details())
-            if self.options.on_loss == "restart" and sysid:
-                self._restart(procs, proc, sysid)
-
-    def _restart(self, procs: ProcessGroup, proc: ManagedProcess, sysid: int) -> None:
-        """--on-loss restart: start the dead autopilot again, same command line; once it
-        heartbeats, :meth:`_check_rejoined` configures it again."""
-        n = self.restarts.get(sysid, 0) + 1
-        if n > MAX_RESTARTS:
-            self.say(f"warning: {proc.name} died {n} times: not restarted again")
-            return
-        self.restarts[sysid] = n
-        log_name = f"{proc.name}.restart-{n}.log"
-        self.pinning.pin_autopilot(procs.start(proc.name, proc.argv, log_name=log_name),
-                                   sysid)
-        self.say(f"restarting {proc.name} ({n} of {MAX_RESTARTS}; log {log_name})")
-
-    def _check_rejoined(self, procs: ProcessGroup) -> None:
-        """A lost vehicle heartbeats again, disarmed: its autopilot restarted (by us, by hand
-        or by itself) with no mission and default parameters. Upload both again, arm and start
-        it, so it rejoins the formation; a failure is reported and retried on its next
-        heartbeat."""
-        for j in sorted(self.lost_ids):
-            link = self.links.get(j)
-            hb = link.last_heartbeat if link is not None else None
-            if (link is None or hb is None or link.last_rx <= self.lost_at.get(j, math.inf)
-                    or hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
-                continue
-            self.say(f"vehicle {j} is back (HEARTBEAT, disarmed: its autopilot restarted); "
-                     "uploading its mission and parameters again")
-            try:
-                self.say(configure_vehicle(link, self.scenario, procs.check))
-                self._arm(link, procs)
-                link.start_mission()
-            except (LinkError, RunFailed) as e:
-                self.say(f"warning: vehicle {j}: setting it up again failed: {e}")
-                self.lost_at[j] = time.monotonic()
-                continue
-            self.lost_ids.discard(j)
-            if self.status is not None:
-                self.status.skip.discard(j)
-            self.say(f"vehicle {j} rejoined: mission, parameters, armed, started")
-
-    def _check_vehicles(self) -> None:
-        """--no-spawn: a vehicle that fell silent (no HEARTBEAT either) has been lost."""
-        now = time.monotonic()
-        for j, link in self.links.items():
-            if j in self.lost_ids or now - link.last_rx <= self.options.loss_timeout:
-                continue
-            host, port = self.gcs_addr[j]
-            headline = (f"vehicle {j} ({host}:{port}): nothing received for "
-                        f"{self.options.loss_timeout:g} s, not even a HEARTBEAT: its autopilot "
-                        "stopped or the link is down")
-            if self.options.on_loss != "continue":
-                raise RunFailed(headline)
-            self._lose(j, f"vehicle-{j}", headline)
-
-    def _telemetry_ended(self, started: float) -> bool:
-        """--no-spawn: the simulated time reached the duration and stopped (the plant's exit);
-        RunFailed if it stands still for STALL_TIMEOUT before that."""
-        now = time.monotonic()
-        t = self.state.sim_time()
-        last = self.state.last_advance()
-        quiet = now - (last if not math.isnan(last) and last > started else started)
-        if not math.isnan(t) and t >= self.scenario.duration - END_SLACK:
-            return quiet >= END_QUIET
-        if quiet > STALL_TIMEOUT:
-            at = "never advanced" if math.isnan(t) or t <= 0 else f"stuck at t={t:.2f} s"
-            raise RunFailed(
-                f"the simulated time {at} for {STALL_TIMEOUT:g} s: the plant stopped or a "
-                "vehicle hangs (in lockstep the plant waits for every vehicle)"
-            )
-        return False
+    def _set_up_again(self, link: VehicleLink, procs: ProcessGroup) -> None:
+        """A lost vehicle back (restarted, disarmed): mission, parameters, armed, started."""
+        self.say(configure_vehicle(link, self.scenario, procs.check))
+        self._arm(link, procs)
+        link.start_mission()
 
     def record(self, procs: ProcessGroup) -> None:
         t0 = time.monotonic()
         self.recording = True
         if not self.options.quiet:
             self.status = StatusLine(self.state, self.scenario.duration, self.human,
-                                     tty=self.options.tty)
+                                     tty=self.options.tty, skip=self.loss.lost_ids)
         silent: set[int] = set()
-        while True:
-            if self.options.spawn:
-                assert self.plant is not None
-                if (code := self.plant.poll()) is not None:
-                    if code != 0:
-                        raise ProcessExited(self.plant)
-                    break
-                self._check_processes(procs)
-            else:
-                if self._telemetry_ended(t0):
-                    break
-                self._check_vehicles()
-            self._check_rejoined(procs)
+        while not self.mode.ended(procs, self.links, t0):
+            self.loss.check_rejoined(self.links, lambda link: self._set_up_again(link, procs))
             self._warn_silent(silent)
             self._relay_texts()
             if self.status is not None:
@@ -351,8 +201,7 @@ class Run:
         # it (wait, or exit when their plant is gone) is no longer the run's business.
         for proc in procs.processes:
             proc.stopping = True
-        what = "plant finished the run" if self.options.spawn else "the telemetry reached the end"
-        self.say(f"{what} after {time.monotonic() - t0:.1f} s wall")
+        self.say(f"{self.mode.end_words} after {time.monotonic() - t0:.1f} s wall")
 
     def _relay_texts(self) -> None:
         """Print each new STATUSTEXT of RELAYED_TEXTS, with the vehicle's id."""
@@ -374,7 +223,7 @@ class Run:
         """Say once when a vehicle has sent nothing for a while (a stalled lockstep)."""
         now = time.monotonic()
         for j, link in self.links.items():
-            if j in self.lost_ids:
+            if j in self.loss.lost_ids:
                 continue
             quiet = now - link.last_rx > SILENCE_WARNING
             if quiet and j not in silent:
@@ -425,8 +274,7 @@ class Run:
             ("record", lambda: self.record(procs)),
             ("finish", lambda: self.finish(procs)),
         ]
-        if self.options.spawn:
-            phases.insert(0, ("start", lambda: self.start_processes(procs)))
+        phases[:0] = self.mode.first_phases(procs)
         phase = "prepare"
         try:
             for phase, step in phases:
@@ -447,8 +295,8 @@ class Run:
                 return EXIT_FAILED, self._report_dead(phase, procs)
             self.fail(f"{phase} failed: {e}; stopping every process")
             return EXIT_FAILED, f"failed during {phase}: {e}"
-        if self.lost:
-            return EXIT_OK, f"completed; lost mid-run: {', '.join(self.lost)}"
+        if self.loss.lost:
+            return EXIT_OK, f"completed; lost mid-run: {', '.join(self.loss.lost)}"
         return EXIT_OK, "completed"
 
     def _report_dead(
@@ -472,10 +320,10 @@ class Run:
         if not (self.recording and self.options.report):
             return code
         runner = {
-            "mode": "spawn" if self.options.spawn else "attach",
+            "mode": self.mode.name,
             "exit_status": code,
             "wall_time_s": round(wall, 3),
-            "lost": list(self.lost),
+            "lost": list(self.loss.lost),
             "gcs": {str(j): f"{h}:{p}" for j, (h, p) in self.gcs_addr.items()},
         }
         try:
@@ -492,15 +340,6 @@ class Run:
         if self.options.json:
             print(json.dumps(self.summary, indent=2), flush=True)
         return code
-
-    def _log_tail(self, name: str) -> str:
-        path = self.out_dir / f"{name}.log"
-        text = tail(path, 8)
-        if not text:
-            return f"\n  {path.name}: empty"
-        return f"\n  last lines of {path.name}:\n" + "\n".join(
-            "    " + s for s in text.splitlines()
-        )
 
     def _close_links(self) -> None:
         if self.forwarder is not None:

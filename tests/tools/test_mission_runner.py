@@ -21,7 +21,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.run import placement
-from gcs_tools.run.launch import Launcher
+from gcs_tools.run.launch import CpuPinning, Launcher
+from gcs_tools.run.loss import LossPolicy
 from gcs_tools.run.options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
 from gcs_tools.run.ports import PortAllocator
 from gcs_tools.run.processes import ProcessExited, ProcessGroup
@@ -347,13 +348,13 @@ def test_plant_that_reached_the_duration_is_the_end_not_a_failure(tmp_path: Path
     """The plant exits 0 at the duration; the record loop may see that exit in its process
     check, after its own poll of the plant said running (a race a loaded machine hit). That is
     the normal end; any other exit code of the plant still fails the run."""
-    run = Run(_two_vehicles(), tmp_path / "run", RunOptions(quiet=True))
+    loss = LossPolicy("abort", print, CpuPinning(print))
     with ProcessGroup(tmp_path) as group:
-        run.plant = group.start("plant", [sys.executable, "-c", "pass"])
-        run.plant.popen.wait(timeout=30)
-        run._check_processes(group)  # no ProcessExited
-        run.plant.stopping = True  # as record() marks it after the run
-        run.plant = group.start("plant-2", [sys.executable, "-c", "raise SystemExit(3)"])
-        run.plant.popen.wait(timeout=30)
+        plant = group.start("plant", [sys.executable, "-c", "pass"])
+        plant.popen.wait(timeout=30)
+        loss.check_processes(group, plant)  # no ProcessExited
+        plant.stopping = True  # as record() marks it after the run
+        plant = group.start("plant-2", [sys.executable, "-c", "raise SystemExit(3)"])
+        plant.popen.wait(timeout=30)
         with pytest.raises(ProcessExited, match="plant-2 exited unexpectedly"):
-            run._check_processes(group)
+            loss.check_processes(group, plant)
