@@ -42,10 +42,11 @@ _STAMP = struct.Struct(">Q")
 SIM_EPOCH = 946_684_800.0  # 2000-01-01T00:00:00Z: "sim" stamps are this + simulated time
 WALL_MARK_PERIOD = 0.01  # wall s between SYSTEM_TIME marks of a "sim" tlog (at most)
 MARK_SYSID, MARK_COMPID = 255, 190  # the ground station's own ids (gcs_tools.link.transport)
-_TIMED_IDS = frozenset({  # streams whose first payload field is time_boot_ms (uint32)
-    mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
-})
+SIM_TIME_STREAMS = ("ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "GLOBAL_POSITION_INT")
+"""The streams whose payload leads with time_boot_ms (uint32, wire order), the simulated time:
+the "sim" stamps of a tlog and the runner's live state read it (NAV_CONTROLLER_OUTPUT has no
+time; tests/protocol/test_gcs_receive.py checks the order)."""
+SIM_TIME_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{t}") for t in SIM_TIME_STREAMS)
 _V2, _V1 = 0xFD, 0xFE  # MAVLink start-of-frame bytes
 _V2_HEADER, _V1_HEADER, _CRC, _SIGNATURE = 10, 6, 2, 13
 
@@ -140,7 +141,7 @@ class TlogWriter:
 
 
 def _time_boot_ms(frame: bytes) -> int | None:
-    """time_boot_ms of a frame of one of the streams (:data:`_TIMED_IDS`), else None. MAVLink 2
+    """time_boot_ms of a frame of one of the streams (:data:`SIM_TIME_IDS`), else None. MAVLink 2
     cuts a payload's trailing zero bytes: what is missing of the field is zero."""
     if len(frame) < _V1_HEADER + _CRC:
         return None
@@ -150,7 +151,7 @@ def _time_boot_ms(frame: bytes) -> int | None:
         msgid, head = frame[5], _V1_HEADER
     else:
         return None
-    if msgid not in _TIMED_IDS:
+    if msgid not in SIM_TIME_IDS:
         return None
     plen = frame[1]
     return int.from_bytes(frame[head:head + min(plen, 4)], "little")

@@ -410,18 +410,6 @@ class MavlinkTransport:
         """' (a; b)' of the STATUSTEXTs since ``t0`` (after a short wait), or ''."""
         return self.explain(t0)[1]
 
-    # ---- heartbeat -------------------------------------------------------------------------
-
-    def wait_heartbeat(self, timeout: float = 30.0) -> mavlink.MAVLink_message:
-        """Block until a HEARTBEAT from the vehicle's autopilot has arrived."""
-        if not self._heartbeat_seen.wait(timeout):
-            raise LinkTimeout(
-                self.sysid,
-                f"no HEARTBEAT within {timeout:g} s on UDP {self.address[0]}:{self.address[1]}",
-            )
-        assert self.last_heartbeat is not None
-        return self.last_heartbeat
-
 
 def _is_loopback(host: str) -> bool:
     try:

@@ -44,6 +44,7 @@ LINK_VALUES = ("lnk_sent", "lnk_rx", "lnk_lost", "lnk_late", "lnk_age", "lnk_nbr
 LINK_CAUSES = {"snr": "lnk_snr", "collision": "lnk_col", "half_duplex": "lnk_hd",
                "blackout": "lnk_blk", "out_of_range": "lnk_oor"}
 CROSS_TRACK_SETTLED = 1.0  # m: "on the line" for the settle time of each vehicle (report, plots)
+CROSS_TRACK_SETTLED_FINE = 0.5  # m: the second, finer settle threshold (summary.json's 0.5m)
 FORMATION_SETTLED = 0.5  # m: "in formation" for the settle time of the along-track error
 _IDS = (
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,

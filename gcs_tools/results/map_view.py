@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-MAP_CONVENTION = "east to the right, north up (a map), equal scale"
 MAP_XLABEL, MAP_YLABEL = "east (m)", "north (m)"
 
 

@@ -40,7 +40,6 @@ MAX_SAMPLES = 1500
 MIN_STEP = 0.2
 ARC_STEP = math.radians(3.0)  # angular step of a sampled turn arc
 TRUTH = ("true_north_m", "true_east_m", "true_down_m")
-POSITION = ("north_m", "east_m", "down_m")
 _SERIES = {"t": "t_s", "n": "north_m", "e": "east_m", "d": "down_m", "e_y": "e_y_m",
            "e_z": "e_z_m", "xi": "xi_m"}
 _DECIMALS = {"t": 2, "n": 2, "e": 2, "d": 2, "e_y": 3, "e_z": 3, "xi": 3}

@@ -10,7 +10,8 @@ Figures (``summary.json``; times are simulated seconds since the mission started
 means "never", e.g. an error that had not settled by the end of the run):
 
 - per vehicle: final and maximum cross-track error norm |(e_y, e_z)| of (3.14) against its
-  own line; the time after which the norm stays below ``CROSS_TRACK_SETTLED`` (1 m); the
+  own line; the time after which the norm stays below ``CROSS_TRACK_SETTLED`` (1 m), and
+  below ``CROSS_TRACK_SETTLED_FINE`` (0.5 m); the
   final along-path speed (mean of dx_j/dt over the last ``FINAL_WINDOW`` s) and its error
   from u_d, the paper's goal (3.9); its last link statistics;
 - formation: the along-track formation error (spread of x_j - D_xj, the paper's goal
@@ -42,6 +43,7 @@ import numpy as np
 from comms.config import ConfigError
 from gcs_tools.results.analysis import (
     CROSS_TRACK_SETTLED,
+    CROSS_TRACK_SETTLED_FINE,
     CURRENT_VALUES,
     FORMATION_SETTLED,
     LINK_CAUSES,
@@ -74,7 +76,6 @@ CSV_COLUMNS = (
 )  # fmt: skip
 """``wall_s``: wall-clock time the sample was received, s since the Unix epoch (the tlog's
 stamps are simulated time: gcs_tools.link.tlog)."""
-TIGHT = 0.5  # m: the second, tighter settle threshold of the cross-track error
 
 
 def _num(value: float, decimals: int | None = None) -> float | None:
@@ -108,7 +109,7 @@ def _vehicle_summary(tr: Any, u_d: float) -> dict[str, Any]:
         "final_e_z_m": _num(tr.e_z[-1]),
         "max_cross_track_m": _num(np.max(e)),
         "cross_track_settle_time_s": _num(settle_time(tr.t, e, CROSS_TRACK_SETTLED), 3),
-        "cross_track_settle_time_0.5m_s": _num(settle_time(tr.t, e, TIGHT), 3),
+        "cross_track_settle_time_0.5m_s": _num(settle_time(tr.t, e, CROSS_TRACK_SETTLED_FINE), 3),
         "final_speed_m_s": _num(speed),
         "final_speed_error_m_s": _num(speed - u_d),
         "final_depth_m": _num(tr.pos[-1, 2]),

@@ -102,8 +102,8 @@ class PortAllocator:
             sock.bind((self.host, 0))
             return sock.getsockname()[1]
 
-    def _free(self, kinds: Iterable[int]) -> int:
-        kinds = tuple(kinds)
+    def free(self, *kinds: int) -> int:
+        """A port free for every socket kind given (socket.SOCK_DGRAM, SOCK_STREAM)."""
         for _ in range(self.attempts):
             port = self._candidate(kinds[0])
             if all(self._bindable(kind, port) for kind in kinds) and reserve(port):
@@ -120,15 +120,11 @@ class PortAllocator:
 
     def udp(self) -> int:
         """A free UDP port."""
-        return self._free((socket.SOCK_DGRAM,))
+        return self.free(socket.SOCK_DGRAM)
 
     def tcp(self) -> int:
         """A free TCP port."""
-        return self._free((socket.SOCK_STREAM,))
-
-    def udp_tcp(self) -> int:
-        """A port free for both UDP and TCP."""
-        return self._free((socket.SOCK_DGRAM, socket.SOCK_STREAM))
+        return self.free(socket.SOCK_STREAM)
 
 
 @dataclass(frozen=True)

@@ -26,14 +26,11 @@ from typing import TextIO
 from pymavlink.dialects.v20 import common as mavlink
 
 from comms import mavframe
+from gcs_tools.link.tlog import SIM_TIME_IDS
 
 TTY_PERIOD = 1.0  # wall s between redraws on a terminal
 RATE_WINDOW = 5.0  # wall s over which the real-time factor is measured
 LINES = 10  # plain lines per run when not on a terminal
-# Streams whose time_boot_ms is the simulated time (NAV_CONTROLLER_OUTPUT has no time); it
-# leads each one's payload in wire order (tests/protocol/test_gcs_receive.py checks that).
-TIMED = ("ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT", "GLOBAL_POSITION_INT")
-_TIMED_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{t}") for t in TIMED)
 _NVF_ID = mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
 _NVF = struct.Struct("<If10s")  # NAMED_VALUE_FLOAT in wire order: time_boot_ms, value, name
 _TIME = struct.Struct("<I")
@@ -71,7 +68,7 @@ class LiveState:
     def on_frame(self, sysid: int, msg_id: int, payload: bytes) -> None:
         """One message of vehicle ``sysid``: its id and full-length wire-order payload."""
         v = self.vehicles.get(sysid)
-        if v is None or msg_id not in _TIMED_IDS:
+        if v is None or msg_id not in SIM_TIME_IDS:
             return
         with self._lock:
             t_ms = _TIME.unpack_from(payload)[0]

@@ -17,6 +17,7 @@ import time
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
 from comms.flight_modes import FlightMode
 from gcs_tools.link.client import CommandError, VehicleLink
+from tests.helpers import first_heartbeat
 from tests.helpers.faults import (
     M,
     Procs,
@@ -35,7 +36,7 @@ IDS = (1, 2)
 def _links(ports: dict[int, int]) -> dict[int, VehicleLink]:
     links = {j: VehicleLink(j, "127.0.0.1", port).start() for j, port in ports.items()}
     for link in links.values():
-        link.wait_heartbeat(15.0)
+        first_heartbeat(link, 15.0)
     return links
 
 

@@ -27,6 +27,7 @@ from gcs_tools.link.client import VehicleLink
 from gcs_tools.link.tlog import TlogWriter
 from gcs_tools.results.analysis import load_tracks
 from scenario.loader import load_scenario
+from tests.helpers import first_heartbeat
 from tests.helpers.faults import (
     M,
     Procs,
@@ -63,7 +64,7 @@ def test_fuzz_at_the_gcs_and_plant_ports_during_a_run(tmp_path):
         plant = procs.start("plant", plant_argv(scenario, {1: plant_port}))
         procs.start("autopilot", autopilot_argv(1, plant_port, gcs_port, "--no-zenoh"))
         with TlogWriter(tlog_path) as tlog, VehicleLink(1, "127.0.0.1", gcs_port, tlog) as link:
-            link.wait_heartbeat(15.0)
+            first_heartbeat(link, 15.0)
             link.upload_mission(PATH)
             assert wait_for(lambda: arm_when_ready(link), 10.0, 0.1), procs.log("autopilot")
             link.start_mission()

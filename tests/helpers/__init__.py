@@ -8,10 +8,23 @@
 """
 
 import os
+import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 """The repository root (the folder holding ``pyproject.toml``)."""
+
+
+def first_heartbeat(link: Any, timeout: float) -> Any:
+    """The vehicle's HEARTBEAT once a ground-station link (gcs_tools.link.client.VehicleLink)
+    has one, as the runner waits for it (``link.last_heartbeat``), within ``timeout`` wall s."""
+    deadline = time.monotonic() + timeout
+    while link.last_heartbeat is None:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"vehicle {link.sysid}: no HEARTBEAT within {timeout:g} s")
+        time.sleep(0.01)
+    return link.last_heartbeat
 
 
 def process_alive(pid: int) -> bool:

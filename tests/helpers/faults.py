@@ -32,7 +32,7 @@ _PORTS = PortAllocator()
 
 def free_port() -> int:
     """A loopback port free for UDP and TCP, never the same twice in this test process."""
-    return _PORTS.udp_tcp()
+    return _PORTS.free(socket.SOCK_DGRAM, socket.SOCK_STREAM)
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float, period: float = 0.02) -> Any:

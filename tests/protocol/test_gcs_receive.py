@@ -14,8 +14,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from gcs_tools.link.client import VehicleLink, message_ids
-from gcs_tools.link.tlog import TlogWriter
-from gcs_tools.run.progress import TIMED, LiveState
+from gcs_tools.link.tlog import SIM_TIME_STREAMS, TlogWriter
+from gcs_tools.run.progress import LiveState
 
 
 def _wait(cond, timeout: float = 10.0) -> None:
@@ -69,7 +69,7 @@ def test_tlog_gets_everything_listeners_only_their_types(tmp_path: Path) -> None
 def test_live_state_reads_the_payloads_it_is_given() -> None:
     """LiveState.on_frame (raw payloads) and on_message (objects) agree; time_boot_ms leads
     the wire-order payload of every stream it takes the simulated time from."""
-    for name in TIMED:
+    for name in SIM_TIME_STREAMS:
         cls = M.mavlink_map[next(iter(message_ids([name])))]
         assert cls.ordered_fieldnames[0] == "time_boot_ms" and cls.unpacker.format[:2] == "<I"
     mav = M.MAVLink(None, srcSystem=2, srcComponent=1)

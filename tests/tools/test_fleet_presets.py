@@ -19,7 +19,7 @@ from gcs_tools.link.client import VehicleLink
 from gcs_tools.run.fleet import Fleet
 from scenario.loader import load_scenario
 from scenario.parameters import vehicle_parameters
-from tests.helpers import ROOT
+from tests.helpers import ROOT, first_heartbeat
 
 pytestmark = pytest.mark.e2e
 SCENARIO = {
@@ -55,7 +55,7 @@ def test_fleet_presets_the_scenarios_parameters(tmp_path: Path, bare: bool) -> N
             assert heard == {1, 2}  # --gcs-out: the vehicles spoke first
             for j in sc.ids:
                 with VehicleLink(j, *fleet.gcs[j]) as link:
-                    link.wait_heartbeat(30.0)
+                    first_heartbeat(link, 30.0)
                     for name, value in vehicle_parameters(sc, j):
                         want = 0.0 if bare and name.startswith("FORM_") and name not in (
                             "FORM_UD", "FORM_A") else value

@@ -41,7 +41,7 @@ def test_port_allocator_draws_below_the_ephemeral_range() -> None:
     """Ports the kernel may hand to any client socket (bind(0), connect) meanwhile are never
     drawn, and a drawn port that something holds already is skipped."""
     lo, _ = ports.ephemeral_range()
-    got = [PortAllocator().udp_tcp() for _ in range(20)]
+    got = [PortAllocator().free(socket.SOCK_DGRAM, socket.SOCK_STREAM) for _ in range(20)]
     assert all(ports.LOWEST_PORT <= p < lo for p in got)
     with _bind_below_ephemeral(ports.LOWEST_PORT) as taken:
         busy = taken.getsockname()[1]
