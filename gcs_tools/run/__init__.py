@@ -4,7 +4,8 @@
   :mod:`~gcs_tools.run.runner` (a run's phases and recording) with its parts:
   :mod:`~gcs_tools.run.modes` (the processes spawned, or running vehicles attached, and then
   the end from :mod:`~gcs_tools.run.telemetry_end`), :mod:`~gcs_tools.run.loss` (``--on-loss``:
-  abort, continue, restart; rejoining); :mod:`~gcs_tools.run.configure` (a vehicle's mission,
+  abort, continue, restart; rejoining), :mod:`~gcs_tools.run.notices` (the STATUSTEXTs and
+  silences it tells the operator of); :mod:`~gcs_tools.run.configure` (a vehicle's mission,
   parameters and arming), :mod:`~gcs_tools.run.progress` (the live status line),
   :mod:`~gcs_tools.run.options` (what a run is asked to do, exit statuses);
 - :mod:`~gcs_tools.run.launch` (the processes' command lines and CPUs, with

@@ -20,7 +20,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from comms import safety_text
 from comms.mavudp import load_signing_key
 from gcs_tools.link.client import LinkError, VehicleLink
 from gcs_tools.link.forward import GcsForwarder
@@ -28,11 +27,11 @@ from gcs_tools.link.tlog import SIM_TIME_STREAMS, TlogWriter
 from gcs_tools.results.live import TYPES as LIVE_TYPES
 from gcs_tools.results.live import LiveServer
 from gcs_tools.results.report import format_summary, write_report
-from gcs_tools.results.safety_report import separation_alert
 from gcs_tools.run.configure import arm_vehicle, configure_vehicle
 from gcs_tools.run.launch import CpuPinning, Launcher, child_env
 from gcs_tools.run.loss import LossPolicy
 from gcs_tools.run.modes import Attach, Spawn
+from gcs_tools.run.notices import RecordNotices
 from gcs_tools.run.options import (
     EXIT_FAILED,
     EXIT_OK,
@@ -50,10 +49,6 @@ from scenario.waypoints import format_wpl, from_ned
 from scenario.writer import write_scenario
 
 FLUSH_DELAY = 0.5  # wall s the autopilots get to send their last telemetry after the plant exits
-SILENCE_WARNING = 10.0  # wall s without any message from a vehicle before saying so
-# STATUSTEXTs printed while recording: whom a held clock waits for (the vehicle repeats it every
-# few seconds), a neighbour's sample that did not come in time (the run may then differ).
-RELAYED_TEXTS = ("Clock held at t=0", "run may differ")  # and the plant's separation reports
 
 log = logging.getLogger("mission")
 
@@ -85,13 +80,12 @@ class Run:
         self.procs: ProcessGroup | None = None
         self.links: dict[int, VehicleLink] = {}
         self.tlog: TlogWriter | None = None
-        self._texts_seen: dict[int, int] = {}  # per vehicle: STATUSTEXTs looked at so far
-        self._safety_told: set[str] = set()  # the plant's reports, relayed by both of a pair
         self.pinning = CpuPinning(self.say)  # the processes' CPUs, if pinned
         self.key = (load_signing_key(options.signing_key)
                     if options.signing_key is not None else None)
         self.state = LiveState(scenario.ids)
         self.loss = LossPolicy(options.on_loss, self.say, self.pinning)
+        self.notices = RecordNotices(self.links, self.loss.lost_ids, self.say)
         self.mode: Spawn | Attach = (
             Spawn(scenario, options, self.launcher, self.scenario_file, self.fleet,
                   self.pinning, self.loss, self.say)
@@ -187,11 +181,9 @@ class Run:
         if not self.options.quiet:
             self.status = StatusLine(self.state, self.scenario.duration, self.human,
                                      tty=self.options.tty, skip=self.loss.lost_ids)
-        silent: set[int] = set()
         while not self.mode.ended(procs, self.links, t0):
             self.loss.check_rejoined(self.links, lambda link: self._set_up_again(link, procs))
-            self._warn_silent(silent)
-            self._relay_texts()
+            self.notices.check(self.status)
             if self.status is not None:
                 self.status.update()
             time.sleep(POLL_PERIOD)
@@ -202,35 +194,6 @@ class Run:
         for proc in procs.processes:
             proc.stopping = True
         self.say(f"{self.mode.end_words} after {time.monotonic() - t0:.1f} s wall")
-
-    def _relay_texts(self) -> None:
-        """Print each new STATUSTEXT of RELAYED_TEXTS, with the vehicle's id."""
-        for j, link in self.links.items():
-            texts = link.statustexts
-            n = len(texts)
-            for _wall, _severity, text in texts[self._texts_seen.get(j, 0):n]:
-                if text.startswith(safety_text.PREFIXES):
-                    if text not in self._safety_told:
-                        self._safety_told.add(text)
-                        self.say(f"plant (via vehicle {j}): {text}")
-                        if self.status is not None:
-                            self.status.alert = separation_alert(self._safety_told)
-                elif any(w in text for w in RELAYED_TEXTS):
-                    self.say(f"vehicle {j}: {text}")
-            self._texts_seen[j] = n
-
-    def _warn_silent(self, silent: set[int]) -> None:
-        """Say once when a vehicle has sent nothing for a while (a stalled lockstep)."""
-        now = time.monotonic()
-        for j, link in self.links.items():
-            if j in self.loss.lost_ids:
-                continue
-            quiet = now - link.last_rx > SILENCE_WARNING
-            if quiet and j not in silent:
-                self.say(f"warning: no telemetry from vehicle {j} for {SILENCE_WARNING:g} s wall")
-                silent.add(j)
-            elif not quiet:
-                silent.discard(j)
 
     def finish(self, procs: ProcessGroup) -> None:
         time.sleep(FLUSH_DELAY)  # the autopilots' last telemetry, for the tlog

@@ -1,5 +1,6 @@
 """The runner's parts on their own, without processes: the attach mode's end from the telemetry
-(gcs_tools.run.telemetry_end) and the loss policy (gcs_tools.run.loss): silence, rejoining."""
+(gcs_tools.run.telemetry_end), the loss policy (gcs_tools.run.loss: silence, rejoining) and
+what the record phase tells the operator (gcs_tools.run.notices)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_tools.run.launch import CpuPinning
 from gcs_tools.run.loss import LossPolicy
+from gcs_tools.run.notices import SILENCE_WARNING, RecordNotices
 from gcs_tools.run.options import RunFailed
 from gcs_tools.run.telemetry_end import END_QUIET, END_SLACK, STALL_TIMEOUT, TelemetryEnd
 
@@ -95,3 +97,29 @@ def test_a_lost_vehicle_rejoins_once_it_heartbeats_disarmed() -> None:
     loss.check_rejoined(links, ok)
     assert set_up == [1] and loss.lost_ids == set() and loss.lost == ["autopilot-1"]
     assert said[-1] == "vehicle 1 rejoined: mission, parameters, armed, started"
+
+
+def test_the_record_notices_relay_each_text_once_and_warn_of_silence() -> None:
+    said: list[str] = []
+    now = time.monotonic()
+    sep = "Sep 1-2 3.000 m<5 m t=12.00"  # the plant's report, relayed by both vehicles
+    links = {1: SimpleNamespace(statustexts=[(0.0, 6, "Clock held at t=0: waiting for 2"),
+                                            (0.0, 6, sep), (0.0, 6, "an ordinary text")],
+                                last_rx=now),
+             2: SimpleNamespace(statustexts=[(0.0, 6, sep)], last_rx=now - SILENCE_WARNING - 1),
+             3: SimpleNamespace(statustexts=[], last_rx=now - SILENCE_WARNING - 1)}
+    status = SimpleNamespace(alert="")
+    notices = RecordNotices(links, {3}, said.append)  # 3 is lost: no warning about it
+    notices.check(status)
+    assert said == ["warning: no telemetry from vehicle 2 for 10 s wall",
+                    "vehicle 1: Clock held at t=0: waiting for 2",
+                    f"plant (via vehicle 1): {sep}"]
+    assert status.alert == "SEPARATION: 1 violation"
+    notices.check(status)  # nothing new: nothing said
+    links[2].last_rx = time.monotonic()  # it speaks again, then falls silent again: said again
+    notices.check(status)
+    links[2].last_rx -= SILENCE_WARNING + 1
+    links[1].statustexts.append((0.0, 6, "vehicle 2 sample late: run may differ"))
+    notices.check(status)
+    assert said[3:] == ["warning: no telemetry from vehicle 2 for 10 s wall",
+                        "vehicle 1: vehicle 2 sample late: run may differ"]
