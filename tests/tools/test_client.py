@@ -1,5 +1,6 @@
-"""The MAVLink client (gcs_tools.client.VehicleLink) against a fake vehicle: mission upload and
-download, parameters, commands, timeouts, listeners; and the --gcs-out relay (gcs_tools.forward)."""
+"""The MAVLink client (gcs_tools.link.client.VehicleLink) against a fake vehicle: mission upload and
+download, parameters, commands, timeouts, listeners; and the --gcs-out relay
+(gcs_tools.link.forward)."""
 
 from __future__ import annotations
 
@@ -14,15 +15,16 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.client import (
+from gcs_tools.link.client import (
     CommandError,
     LinkTimeout,
     MissionError,
     ParamRefused,
     VehicleLink,
 )
-from gcs_tools.configure import mission_mismatch
-from gcs_tools.tlog import TlogWriter
+from gcs_tools.link.tlog import TlogWriter
+from gcs_tools.run.configure import mission_mismatch
+from tests.helpers import first_heartbeat
 from tests.helpers.standins import FakeVehicle
 
 M = mavlink
@@ -44,7 +46,7 @@ PATH = [(0.0, 0.0, 50.0), (3000.0, 0.0, 50.0), (3000.12345, -250.5, 47.25)]
 
 def test_upload_download_round_trip(vehicle: FakeVehicle, tmp_path: Path) -> None:
     with TlogWriter(tmp_path / "t.tlog") as tlog, _link(vehicle, tlog) as link:
-        hb = link.wait_heartbeat(5)
+        hb = first_heartbeat(link, 5)
         assert hb.type == M.MAV_TYPE_SUBMARINE
         link.upload_mission(PATH)
         stored = vehicle.mission
@@ -74,7 +76,7 @@ def test_upload_answers_legacy_requests_and_survives_a_lost_count() -> None:
     v = FakeVehicle(2, legacy=True, drop_first_count=True).start()
     try:
         with _link(v) as link:
-            link.wait_heartbeat(5)
+            first_heartbeat(link, 5)
             link.upload_mission(PATH)
         assert [m.get_type() for m in v.mission] == ["MISSION_ITEM"] * 3
         assert v.mission[2].x == pytest.approx(3000.12345)
@@ -134,8 +136,6 @@ def test_timeouts_name_the_vehicle() -> None:
         port = silent.getsockname()[1]
         link = VehicleLink(9, "127.0.0.1", port, timeout=0.1, retries=1).start()
         try:
-            with pytest.raises(LinkTimeout, match="vehicle 9: no HEARTBEAT"):
-                link.wait_heartbeat(0.3)
             with pytest.raises(LinkTimeout, match="vehicle 9: mission upload stalled"):
                 link.upload_mission(PATH)
             with pytest.raises(LinkTimeout, match="vehicle 9: set FORM_A = 1: no PARAM_VALUE"):
@@ -147,7 +147,7 @@ def test_timeouts_name_the_vehicle() -> None:
 def test_gcs_out_relays_both_ways() -> None:
     """Everything the links receive goes to the other station; its messages go to the
     vehicle they target (all of them for target 0)."""
-    from gcs_tools.forward import GcsForwarder, parse_udpout
+    from gcs_tools.link.forward import GcsForwarder, parse_udpout
 
     assert parse_udpout("udpout:127.0.0.1:14550") == ("127.0.0.1", 14550)
     with pytest.raises(ValueError):
@@ -201,7 +201,7 @@ def test_a_failing_listener_does_not_stop_the_link(vehicle: FakeVehicle, tmp_pat
 
     with TlogWriter(tmp_path / "t.tlog") as tlog, _link(vehicle, tlog) as link:
         link.add_listener(broken)
-        link.wait_heartbeat(5)
+        first_heartbeat(link, 5)
         first = tlog.count
         link.upload_mission(PATH)  # needs the receive thread
         assert tlog.count > first and link.listener_errors >= 1
@@ -212,7 +212,7 @@ def test_heartbeats_come_fast_until_the_vehicle_answers() -> None:
     (an autopilot still starting misses the first); then one a second. Three heartbeats of a
     silent vehicle's link take 0.4 s (at 1 Hz they would take 2 s); once the vehicle has
     answered, the next comes about a second later."""
-    from gcs_tools.transport import FIRST_CONTACT_PERIOD
+    from gcs_tools.link.transport import FIRST_CONTACT_PERIOD
 
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(("127.0.0.1", 0))
@@ -226,7 +226,7 @@ def test_heartbeats_come_fast_until_the_vehicle_answers() -> None:
         assert time.monotonic() - t0 < 2.0 - FIRST_CONTACT_PERIOD  # not the 1 Hz schedule
         hb = mav.heartbeat_encode(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
         silent.sendto(hb.pack(mav), gcs)
-        assert link.wait_heartbeat(5) is not None
+        assert first_heartbeat(link, 5) is not None
         silent.recvfrom(65535)  # perhaps one sent before ours arrived
         t1 = time.monotonic()
         silent.recvfrom(65535)

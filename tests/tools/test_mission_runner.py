@@ -1,4 +1,4 @@
-"""The mission runner (gcs_tools.runner.Run) with stand-in plant and autopilot processes
+"""The mission runner (gcs_tools.run.runner.Run) with stand-in plant and autopilot processes
 (tests/helpers/standins.py), since it must not need the real ones: a whole run, a process that
 dies or never comes up, signals, refusals, JSON mode, attach mode (--no-spawn), CPU layout."""
 
@@ -20,12 +20,13 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools import placement
-from gcs_tools.launch import Launcher
-from gcs_tools.ports import PortAllocator
-from gcs_tools.processes import ProcessExited, ProcessGroup
-from gcs_tools.run_options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
-from gcs_tools.runner import Run
+from gcs_tools.run import placement
+from gcs_tools.run.launch import CpuPinning, Launcher
+from gcs_tools.run.loss import LossPolicy
+from gcs_tools.run.options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, RunOptions
+from gcs_tools.run.ports import PortAllocator
+from gcs_tools.run.processes import ProcessExited, ProcessGroup
+from gcs_tools.run.runner import Run
 from scenario.loader import load_scenario
 from scenario.model import FormationSpec, Scenario
 from tests.helpers import ROOT as REPO
@@ -160,7 +161,7 @@ def test_run_completes_with_stand_ins(
     assert state["mission"] == [[0.0, 0.0, 50.0], [3000.0, 0.0, 50.0]]
     assert state["params"]["FORM_DY"] == 10.0 and state["params"]["FORM_G_2"] == 4.0
     assert state["armed"] is True
-    # Each vehicle's process ran on the CPUs gcs_tools.placement gave it, unless another pinned
+    # Each vehicle's process ran on the CPUs gcs_tools.run.placement gave it, unless another pinned
     # run on this machine (a second test suite) held the layout: then on all of ours.
     plan = placement.plan(sorted(own_cpus), [1, 2])
     if "holds this machine's CPU layout" in text:
@@ -347,13 +348,13 @@ def test_plant_that_reached_the_duration_is_the_end_not_a_failure(tmp_path: Path
     """The plant exits 0 at the duration; the record loop may see that exit in its process
     check, after its own poll of the plant said running (a race a loaded machine hit). That is
     the normal end; any other exit code of the plant still fails the run."""
-    run = Run(_two_vehicles(), tmp_path / "run", RunOptions(quiet=True))
+    loss = LossPolicy("abort", print, CpuPinning(print))
     with ProcessGroup(tmp_path) as group:
-        run.plant = group.start("plant", [sys.executable, "-c", "pass"])
-        run.plant.popen.wait(timeout=30)
-        run._check_processes(group)  # no ProcessExited
-        run.plant.stopping = True  # as record() marks it after the run
-        run.plant = group.start("plant-2", [sys.executable, "-c", "raise SystemExit(3)"])
-        run.plant.popen.wait(timeout=30)
+        plant = group.start("plant", [sys.executable, "-c", "pass"])
+        plant.popen.wait(timeout=30)
+        loss.check_processes(group, plant)  # no ProcessExited
+        plant.stopping = True  # as record() marks it after the run
+        plant = group.start("plant-2", [sys.executable, "-c", "raise SystemExit(3)"])
+        plant.popen.wait(timeout=30)
         with pytest.raises(ProcessExited, match="plant-2 exited unexpectedly"):
-            run._check_processes(group)
+            loss.check_processes(group, plant)
