@@ -292,6 +292,14 @@ def write_csv(rows: Sequence[Row], keys: Sequence[str], path: Path) -> None:
             writer.writerow({k: "" if row.get(k) is None else row[k] for k in columns})
 
 
+def default_jobs(cores: int | None = None) -> int:
+    """Runs at once on this machine: half its cores (a run's lockstep keeps about two busy),
+    but at least two: a run's start-up, upload and report use one CPU, which a second run's
+    lockstep fills (2 CPUs, four 300 s paper runs: 117 s at 2 jobs against 258 s at 1;
+    bench/README.md, "Sweeps")."""
+    return max(2, (cores or os.cpu_count() or 2) // 2)
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="python -m gcs_tools.sweep",
@@ -308,9 +316,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--cluster", metavar="tcp://HOST:PORT",
                     help="run on the Dask cluster of this scheduler (dask scheduler / dask "
                     "worker; docs/sweeps.md); default: this machine")
-    ap.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
-                    help="without --cluster: runs at once (default: cores / 2; each run is "
-                    "N+2 processes)")
+    ap.add_argument("--jobs", type=int, default=default_jobs(),
+                    help="without --cluster: runs at once (default: cores / 2, at least 2; "
+                    "each run is N+2 processes)")
     ap.add_argument("--out", type=Path, required=True,
                     help="output folder (the same one again: complete runs are skipped)")
     ap.add_argument("--rerun", action="store_true",

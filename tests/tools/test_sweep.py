@@ -307,3 +307,8 @@ def test_two_tiny_runs_in_parallel_then_resumed(tmp_path):
     assert after[rows[1]["run"]] != tlogs[rows[1]["run"]]
     saved = json.loads((out / "runs" / rows[1]["run"] / sweep.ROW_FILE).read_text())
     assert saved["row"]["exit_status"] == 0
+
+
+def test_default_jobs_are_half_the_cores_but_at_least_two():
+    assert [sweep.default_jobs(n) for n in (1, 2, 3, 4, 16)] == [2, 2, 2, 2, 8]
+    assert sweep.parse_args(["s.yaml", "--out", "o"]).jobs == sweep.default_jobs()
