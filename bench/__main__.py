@@ -207,7 +207,9 @@ def transport_run(scenario: Path, work: Path, extra: list[str] = (),
     plant_ports = {j: ports.udp() for j in range(1, n + 1)}
     env = {**os.environ, "PYTHONPATH": str(root)}
     argv = [sys.executable, "-m", "plant_sim", "--scenario", str(scenario),
-            "--hold-timeout", f"{HOLD_TIMEOUT:g}", "--no-medium", *extra]  # no Zenoh here
+            "--hold-timeout", f"{HOLD_TIMEOUT:g}", *extra]
+    if (root / "plant_sim" / "medium_link.py").exists():  # a tree with the medium: no Zenoh here
+        argv.append("--no-medium")
     for j, port in plant_ports.items():
         argv += ["--port", f"{j}={port}"]
     with open(work / "plant.log", "w") as log:

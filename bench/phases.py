@@ -77,7 +77,7 @@ def _instrument(module: str) -> Callable[[], int]:
             (gcs_link.GcsLink, "send_telemetry", "      frame, batch and send them"),
             (hil, "decode_sensors", "  sensor datagram decode"),
             (hil.Framer, "actuators", "  actuator datagram encode"),
-            (entry.hil, "wait_readable", "waiting (also while held at t = 0)"),
+            (entry.busy_wait, "wait_readable", "waiting (also while held at t = 0)"),
         ):
             _timed(owner, name, label)
     elif module == "plant_sim":
