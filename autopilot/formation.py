@@ -104,7 +104,7 @@ class Formation:
         self.error = 0.0  # max |xi_j - xi_i_hat| over the live neighbours, m
         self.link_wait = link_wait
         self.gave_up = 0  # times a step went on without the records it was owed
-        self._outgoing: bytes | None = None  # this step's packet, handed over after the command
+        self._outgoing: bytes | None = None  # this step's packet, until it is handed over
         self._t_last = -1.0
         self._tx_before = -1  # tx_count at the start of this step (-1: before the first)
 
@@ -177,13 +177,18 @@ class Formation:
 
     def step(self, t: float, xi: float, xi_dot: float,
              pos: tuple[float, float, float] | None = None) -> tuple[float, float]:
-        """(u_c, u_c_dot) at simulated time t. The own xi goes out in :meth:`publish` (its
-        slot may be due), once the actuator command has left: a Zenoh put costs 30-200 us
-        and the plant waits for the command first. ``pos`` is not used: the medium takes the
-        true position from the plant."""
+        """(u_c, u_c_dot) at simulated time t. The own xi goes out first (if its slot is
+        due): the packet depends on nothing this step computes, and the plant's medium waits
+        for it before it steps on, so it travels while the laws run. ``pos`` is not used: the
+        medium takes the true position from the plant."""
         if t != self._t_last:  # a new step (a state sent again repeats the old one)
             self._t_last, self._tx_before = t, (self.modem.sent if self.modem is not None else 0)
-        samples = self._receive(t) if self.modem is not None else []
+        if self.modem is None:
+            samples = []
+        else:
+            self._outgoing = self.modem.prepare(t, xi)
+            self.publish()
+            samples = self._receive(t)
         for ev in self.estimator.update(t, samples):
             if ev.kind == "timeout":
                 self.notify(f"Neighbour {ev.sender} silent {t - ev.last_sample_t:.1f}s: dropped")
@@ -195,7 +200,6 @@ class Formation:
         for _, xi_hat, _ in terms:
             err = max(err, abs(xi - xi_hat))
         self.error = err
-        self._outgoing = self.modem.prepare(t, xi) if self.modem is not None else None
         return u_c, u_c_dot
 
     def _receive(self, t: float) -> list:
