@@ -33,7 +33,7 @@ from laws.nominal_model import NominalModel
 U_FLOOR = 0.3
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class ActuatorCommand:
     """Normalized commands in [-1, 1] (design notes table) and which ones were clipped.
 

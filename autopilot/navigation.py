@@ -21,7 +21,7 @@ from geometry.rotations import Rot, Vec3, quat_to_rotation, rotation_to_euler
 G = 9.81  # m/s^2, the plant's gravity (design notes)
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class NavState:
     """Navigation solution at sim time ``t`` (s).
 

@@ -23,7 +23,7 @@ from geometry.rotations import Rot, Vec3, rotation_to_euler
 from laws.cross_track import PathRelative
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class PathState:
     """Output of :meth:`PathTracker.update` (all in path frame k of the active segment).
 

@@ -26,11 +26,11 @@ Both sides import this module, so the message layout is written down once:
 
 The plant is MAVLink system 200, component 1; vehicle *j* is system *j*.
 
-Hot path. pymavlink's generic encoder and parser cost about 10 us and 20-30 us a message
-(object per message, byte-by-byte state machine); these three messages go both ways 100
-times a simulated second per vehicle, so they have a struct-based MAVLink 2 codec here
-(:class:`Framer`, :func:`unframe`; the framing itself is comms.mavframe's, which the other
-links use too), tested byte for byte against pymavlink
+Hot path. pymavlink's generic encoder and parser are slow per message (an object per message,
+a byte-by-byte state machine; bench/README.md, "Where the time goes"); these three messages go
+both ways 100 times a simulated second per vehicle, so they have a struct-based MAVLink 2 codec
+here (:class:`Framer`, :func:`unframe`; the framing itself is comms.mavframe's, which the
+other links use too), tested byte for byte against pymavlink
 (tests/protocol/test_hil_codec.py). The wire format stays standard MAVLink 2 (the ``common``
 dialect's message ids, field order, CRC_EXTRA and trailing-zero truncation: MAVLink 2
 serialization, https://mavlink.io/en/guide/serialization.html); the layouts and CRC_EXTRA
@@ -99,7 +99,7 @@ for _s, _cls in ((_ODO_HEAD.size + len(_ODO_TAIL), _ODO), (_IMU_HEAD.size + len(
 del _s, _cls
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class SensorSample:
     """What the plant's ideal navigation system reports for one vehicle at one instant."""
 
@@ -121,7 +121,7 @@ class SensorSample:
         return (*self.pos, *self.quat, *self.vel_body, *self.rates, *self.specific_force)
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class ActuatorSample:
     """One ``HIL_ACTUATOR_CONTROLS`` as the plant reads it."""
 

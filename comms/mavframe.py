@@ -1,7 +1,7 @@
 """MAVLink 2 frames without pymavlink's generic packer: header, payload, CRC.
 
 pymavlink's ``MAVLink_message.pack`` builds a header object, a bytearray and a CRC object per
-message (about 3 us a message warm here, 3-4 times that in the running SITL). The
+message (its cost: bench/README.md, "Telemetry framing"). The
 SITL sends tens of thousands of telemetry messages a second at speed, so the links that do not
 sign (the default) frame them here: the same bytes (MAVLink 2 serialization: trailing zeros of
 the payload cut down to one byte, CRC-16/MCRF4XX over header and payload then CRC_EXTRA,

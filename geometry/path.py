@@ -146,7 +146,7 @@ def select_segment(
     return seg, p
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class CrossTrackError:
     """(e_y, e_z) of (3.14), along-path x = S_k + x_p, and the segment k it was measured on."""
 

@@ -45,7 +45,7 @@ class CrossTrackGains:
                 raise ValueError(f"CrossTrackGains.{name} must be finite and > 0, got {value!r}")
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class PathRelative:
     """Vehicle state as the laws see it.
 
@@ -99,7 +99,7 @@ class YawReference:
     e_y_dot: float
 
 
-@dataclass(slots=True)  # built every control step: not frozen, which would slow its __init__
+@dataclass(slots=True)
 class CrossTrackOutput:
     """Control accelerations and the internal signals of the laws (diagnostics, tests).
 

@@ -110,7 +110,7 @@ class NavSensors:
             phi += att * n[0]
             theta += att * n[1]
             psi += math.radians(a.heading_bias_deg) + math.radians(a.heading_noise_deg) * n[2]
-        w, qx, qy, qz = euler_to_quaternion(phi, theta, psi)  # compiled, scalar: ~2 us
+        w, qx, qy, qz = euler_to_quaternion(phi, theta, psi)  # compiled, scalar
         return w, qx, qy, qz
 
     def _dvl(self, i: int, down: float, row: list[float]) -> tuple[float, float, float] | None:

@@ -102,8 +102,8 @@ class SeparationWatch:
         return out
 
     def _distances_sq(self, pos: np.ndarray) -> list[float]:
-        """Squared distance of every pair: plain floats for a few vehicles (2.6 us for 3, against
-        17 us in numpy, whose per-call overhead dominates), numpy for many."""
+        """Squared distance of every pair: plain floats for a few vehicles (numpy's per-call
+        overhead dominates: bench/README.md, "The separation watch"), numpy for many."""
         if len(self._pairs) > SMALL_FLEET_PAIRS:
             diff = pos[self._i] - pos[self._j]
             return np.einsum("ij,ij->i", diff, diff).tolist()

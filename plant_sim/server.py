@@ -406,8 +406,8 @@ class PlantServer:
                     time.sleep(ahead)
                 elif ahead < -PACE_SLACK:  # a stall, a slow machine: no burst to catch up
                     paced_until -= ahead
-                # else a little behind: a sleep overslept (by ~60 us here, a tenth of a
-                # step at 20x); the next steps make it up by not sleeping.
+                # else a little behind: a sleep overslept (bench/README.md, "The paced lockstep
+                # keeps its pace"); the next steps make it up by not sleeping.
 
     def _run_realtime(self) -> None:
         n_steps = int(math.ceil(self.duration * 1e6 / self.dt_us - 1e-9))

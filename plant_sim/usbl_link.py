@@ -1,6 +1,6 @@
 """The USBL fix's way from the station to the vehicle: the scenario's acoustic link, in the plant.
 
-A stand-in until the acoustic medium lives in the simulated world (issue 23), kept to one
+A stand-in until the acoustic medium lives in the simulated world, kept to one
 small class that the medium can take over: each fix is one packet from the station (sender
 id 0) to vehicle j, decided by the same link model the vehicles' own packets use
 (comms.link_model.ReceivingLink, or comms.acoustic.link.AcousticReceivingLink with its

@@ -1,4 +1,4 @@
-# Issue 24's dead-reckoning check: one vehicle, a 2 km line, a DVL whose only error is a 0.5 %
+# A dead-reckoning check: one vehicle, a 2 km line, a DVL whose only error is a 0.5 %
 # scale factor: the navigation error along the line at 2 km is 0.005 x 2000 = 10 m.
 name: nav-line-dvl-scale
 duration: 1005                # s: 2 km at 2 m/s / 1.005 (it believes it goes 2 m/s)

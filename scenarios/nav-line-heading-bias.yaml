@@ -1,4 +1,4 @@
-# Issue 24's dead-reckoning check: one vehicle, a 2 km line, a perfect DVL and depth sensor, an AHRS
+# A dead-reckoning check: one vehicle, a 2 km line, a perfect DVL and depth sensor, an AHRS
 # whose only error is a 0.3 deg heading bias: the navigation error across the line at 2 km is
 # 2000 sin(0.3 deg) = 10.5 m, and the true track is off the line by as much.
 name: nav-line-heading-bias

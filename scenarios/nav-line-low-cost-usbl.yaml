@@ -1,4 +1,4 @@
-# Issue 24's check that USBL bounds the navigation error: one vehicle, low-cost sensors, a 3 km line,
+# A check that USBL bounds the navigation error: one vehicle, low-cost sensors, a 3 km line,
 # a USBL fix every 10 s, 0.5 % of slant range + 0.5 m (compare scenarios/nav-line-low-cost-dr.yaml).
 name: nav-line-low-cost-usbl
 duration: 1500                # s: 3 km at 2 m/s

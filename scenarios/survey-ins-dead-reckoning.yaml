@@ -1,5 +1,5 @@
-# The lawnmower survey of scenarios/lawnmower-survey.yaml (issue 24) with navigation-grade sensors and no position fix at all after the launch: dead reckoning
-# only.
+# The lawnmower survey of scenarios/lawnmower-survey.yaml with navigation-grade sensors and no
+# position fix at all after the launch: dead reckoning only.
 # The report judges it against the plant's truth (truth.tlog, the true_* columns).
 name: survey-ins-dead-reckoning
 duration: 1550                # s: the whole survey at 1.5 m/s

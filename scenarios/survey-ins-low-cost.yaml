@@ -1,4 +1,5 @@
-# The lawnmower survey of scenarios/lawnmower-survey.yaml (issue 24) with low-cost sensors (MEMS AHRS, Water Linked DVL A50-class) and the same USBL.
+# The lawnmower survey of scenarios/lawnmower-survey.yaml with low-cost sensors (MEMS AHRS, Water
+# Linked DVL A50-class) and the same USBL.
 # The report judges it against the plant's truth (truth.tlog, the true_* columns).
 name: survey-ins-low-cost
 duration: 1550                # s: the whole survey at 1.5 m/s

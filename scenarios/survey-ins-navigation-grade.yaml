@@ -1,5 +1,6 @@
-# The lawnmower survey of scenarios/lawnmower-survey.yaml (issue 24) with navigation-grade sensors (iXblue PHINS-class INS, 600 kHz DVL) and a USBL on the
-# support ship at the survey's centre, a fix every 10 s delivered over the acoustic link.
+# The lawnmower survey of scenarios/lawnmower-survey.yaml with navigation-grade sensors (iXblue
+# PHINS-class INS, 600 kHz DVL) and a USBL on the support ship at the survey's centre, a fix every
+# 10 s delivered over the acoustic link.
 # The report judges it against the plant's truth (truth.tlog, the true_* columns).
 name: survey-ins-navigation-grade
 duration: 1550                # s: the whole survey at 1.5 m/s

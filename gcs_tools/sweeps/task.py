@@ -88,8 +88,8 @@ def figures(run_dir: Path, window: float) -> dict[str, Any]:
         ts, spread = formation_error(tracks)
         # The end window measures the settled formation: a run whose formation or a vehicle's
         # cross-track error settles only after the window starts would mix the approach into
-        # its figures (issue 26: --duration 90 gave 0.08 / 0.28 / 0.02 m over loss 0 / 0.1 /
-        # 0.3), so those figures are left empty and the row says why.
+        # its figures (a run too short to settle gives figures that do not follow the loss),
+        # so those figures are left empty and the row says why.
         settle = max([settle_time(ts, spread, FORMATION_SETTLED),
                       *(tr.settle_time(CROSS_TRACK_SETTLED) for tr in tracks.values())])
         out["settle_time_s"] = round(settle, 3) if math.isfinite(settle) else None

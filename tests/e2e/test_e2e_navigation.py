@@ -1,4 +1,4 @@
-"""End to end (issue 24): the physics of dead reckoning with ``navigation: ins``, with the real
+"""End to end: the physics of dead reckoning with ``navigation: ins``, with the real
 plant, autopilot and mission.py processes; every figure from the run folder (summary.json's
 ``navigation``, telemetry.csv's true_* / nav_err_* columns, both from the plant's truth.tlog).
 

@@ -1,7 +1,7 @@
 """What pymavlink's log tools print for a run's telemetry.tlog, as docs/run-folder.md states it
-(issue 26: the README said they "show the mission's own duration"; mavflightmodes.py printed
-MISSION 0:01:11 for a 120 s mission and mavsummarize.py "2:60"). The tools run as a user runs
-them, on the shared 150 s paper run; the expected figures come from the tlog's own stamps."""
+(they do not show the mission's own duration: mavflightmodes.py can print MISSION 0:01:11 for a
+120 s mission and mavsummarize.py "2:60"). The tools run as a user runs them,
+on the shared 150 s paper run; the expected figures come from the tlog's own stamps."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 13: a lockstep run is a function of its scenario and seed.
+"""A lockstep run is a function of its scenario and seed.
 
 Unit level: the hand-over step of every neighbour sample does not depend on when the transport
 brings it, either way (vehicle -> medium, medium -> vehicle: comms.medium, comms.modem, the
@@ -261,7 +261,7 @@ def test_bursty_link_paced_gives_the_same_telemetry(tmp_path):
 @pytest.mark.e2e
 @pytest.mark.timeout(400)
 def test_ins_with_usbl_fixes_paced_gives_the_same_telemetry(tmp_path):
-    """navigation: ins (issue 24): low-cost sensors with their noise, USBL fixes every 5 s over
+    """navigation: ins: low-cost sensors with their noise, USBL fixes every 5 s over
     the bursty link; 20 s at full speed and paced: the sensors' draws, the fixes' arrivals and
     the filter are functions of the scenario and its seed, and so are the truth columns."""
     scenario = _scenario(tmp_path, BURSTY, navigation="ins", seabed={"depth": 90.0},

@@ -1,4 +1,4 @@
-"""Issue 13: bad input files and paths are refused before anything starts (exit 2, the file or
+"""Bad input files and paths are refused before anything starts (exit 2, the file or
 key named, no traceback), and at mission upload (MAV_MISSION_RESULT + STATUSTEXT reason)."""
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def test_binary_scenario_file_is_a_config_error_naming_it(tmp_path, tool):
 @pytest.mark.parametrize("tool", ["mission.py", "plant_sim", "autopilot --comms", "fleet", "sweep",
                                   "report", "scenario"])
 def test_missing_scenario_file_is_named_once(tmp_path, tool):
-    """Issue 26: "mission: F: F: cannot read: ..." printed the path twice."""
+    """A missing scenario file is named once ("F: cannot read: ..."), not twice."""
     missing = tmp_path / "missing.yaml"
     out = _refused(_tools(missing, tmp_path)[tool], f"{missing}: cannot read")
     assert out.count(str(missing)) == 1, out

@@ -1,4 +1,4 @@
-"""Bad input of issue 24: navigation sensors, the seabed and ``navigation: ins``, refused at load
+"""Bad input of the navigation sensors, the seabed and ``navigation: ins``, refused at load
 with the key named; mission.py and the plant exit 2 and start nothing."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 13: the held clock is never an unbounded, silent wait.
+"""The held clock is never an unbounded, silent wait.
 
 While the plant holds the clock at t=0, a vehicle that is armed and in AUTO says which vehicles
 it waits for (STATUSTEXT, every few seconds, from the plant's ``held:`` text); when nothing

@@ -1,4 +1,4 @@
-"""Only the fleet may speak (issue 23): Zenoh's mutual TLS and access control (comms.zenoh_auth)
+"""Only the fleet may speak: Zenoh's mutual TLS and access control (comms.zenoh_auth)
 with the credentials of ``python -m comms.credentials``.
 
 On loopback, in one process: the medium and vehicles 1 and 2 exchange packets and records; a

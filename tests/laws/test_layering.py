@@ -299,7 +299,7 @@ def test_the_floor_check_can_fail(tmp_path: Path) -> None:
     assert bulky_commands(root) == ["mission.py:4"]
 
 
-# -- the vehicle keeps a modem, the simulated world the medium (issue 23) ---------------------
+# -- the vehicle keeps a modem, the simulated world the medium ---------------------------------
 SIMULATOR_ONLY = ("comms.link_model", "comms.acoustic", "comms.medium", "plant_sim")
 """What decides a packet's fate (the link models, the acoustic physics, the medium): the
 simulated world's, never the vehicle's."""

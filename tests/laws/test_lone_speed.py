@@ -1,4 +1,4 @@
-"""Issue 26: a lone vehicle was refused ``speed: 1.3`` because 1.3 < U_min + a = 3.50's band
+"""A lone vehicle must not be refused ``speed: 1.3`` because 1.3 < U_min + a = 3.50's band
 bound, a condition of the formation's speed band (u_c = u_d - g(.) in [u_d - a, u_d + a]) that
 a vehicle with no links does not use (g(0) = 0: u_c = u_d). The condition stays for
 formations."""

@@ -1,5 +1,5 @@
 """The medium decides from the true positions, whatever the vehicle's navigation believes, and
-carries a fixed station's packets to a vehicle (issue 23)."""
+carries a fixed station's packets to a vehicle."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def _run(medium_positions, nav_offset: float) -> dict[str, int | float]:
 
 def test_a_vehicle_200_m_off_in_its_navigation_gets_what_its_true_range_gives():
     # True range 100 m < max_range 300 m; the navigation says 300 m + (a stand-in for the
-    # navigation filter of issue 24: the plant's truth differs from the vehicle's estimate).
+    # navigation filter: the plant's truth differs from the vehicle's estimate).
     got = _run(lambda true: true, nav_offset=200.0)
     assert got["out_of_range"] == 0 and got["sent"] - 1 <= got["delivered"] <= got["sent"]
     assert got["sent"] >= 100

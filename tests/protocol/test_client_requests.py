@@ -1,5 +1,5 @@
-"""Issue 15 against a real autopilot over UDP (the plant holds the clock at t = 0): what
-QGroundControl, MAVSDK and pymavlink scripts ask on connect and in planning.
+"""What QGroundControl, MAVSDK and pymavlink scripts ask on connect and in planning, against a
+real autopilot over UDP (the plant holds the clock at t = 0):
 
 - identification: AUTOPILOT_VERSION (REQUEST_MESSAGE and REQUEST_AUTOPILOT_CAPABILITIES),
   HOME_POSITION (GET_HOME_POSITION), EXTENDED_SYS_STATE, SYS_STATUS's "not sent" battery;

@@ -1,6 +1,6 @@
-"""Issue 15, the pure parts: the mode encoding read by the clients' own code (pymavlink's PX4
-table and decoder, MAVSDK's documented union), AUTOPILOT_VERSION's claims, and the mission plan
-(DO_CHANGE_SPEED, current item, short segments)."""
+"""What the ground-station clients read, the pure parts: the mode encoding read by the clients'
+own code (pymavlink's PX4 table and decoder, MAVSDK's documented union), AUTOPILOT_VERSION's
+claims, and the mission plan (DO_CHANGE_SPEED, current item, short segments)."""
 
 from __future__ import annotations
 

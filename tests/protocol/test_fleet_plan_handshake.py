@@ -133,8 +133,8 @@ def test_disagreeing_missions_never_start_and_agreeing_ones_run(tmp_path: Path) 
 def test_mission_upload_to_a_running_vehicle_must_agree_with_the_formation(
     tmp_path: Path
 ) -> None:
-    """Issue 26: the plan check ran only when arming and starting, so a mission uploaded to one
-    vehicle of a running formation was accepted although it disagreed with the others'. Armed
+    """The plan check runs on upload too, not only when arming and starting: a mission uploaded
+    to one vehicle of a running formation that disagrees with the others' is refused. Armed
     or running, a vehicle refuses such an upload (MAV_MISSION_DENIED and a STATUSTEXT naming
     the other vehicle) and keeps flying its mission; an agreeing upload is still accepted."""
     (tmp_path / "s.yaml").write_text(yaml.safe_dump({**SCENARIO, "duration": 60.0}))

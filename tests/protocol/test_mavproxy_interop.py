@@ -210,7 +210,7 @@ def test_mavproxy_parameters_waypoint_file_and_mission(tmp_path: Path) -> None:
         finally:
             mp.close()
     # No fence on the vehicle: SYS_STATUS says so (not present, no error), MAVProxy's fence
-    # module, loaded above, reports no "fence breach" (issue 26).
+    # module, loaded above, reports no "fence breach".
     said = [line for line in mp.seen if re.search(r"fence (breach|present|enabled|OK)", line)]
     assert not said, said
     t, s = _positions(tmp_path / "mav.tlog", 1)

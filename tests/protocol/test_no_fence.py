@@ -1,6 +1,6 @@
-"""The vehicle has no geofence and says so in SYS_STATUS (issue 26: MAVProxy's fence module
-printed "fence breach" because the GEOFENCE health bit was 0): not present, not enabled, no
-error. The MAVProxy end of it: tests/protocol/test_mavproxy_interop.py."""
+"""The vehicle has no geofence and says so in SYS_STATUS, so that MAVProxy's fence module does
+not print "fence breach" (which a GEOFENCE health bit of 0 makes it do): not present, not
+enabled, no error. The MAVProxy end of it: tests/protocol/test_mavproxy_interop.py."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The link-budget command and the acoustic study's command line (issue 26):
+"""The link-budget command and the acoustic study's command line:
 ``python -m comms.acoustic --reach`` needs no ``--range``; ``--scenario`` takes the scenario's
 ``comms.max_range``; ``gcs_tools.acoustic_study --help`` explains ``--scenario``."""
 

@@ -1,5 +1,5 @@
-"""The client tests cannot go quietly missing in CI (issue 26: `.ci/run` swallowed a failed
-MAVProxy or MAVSDK install with `|| echo` and the tests skipped): tests.helpers.clients fails a
+"""The client tests cannot go quietly missing in CI (a failed MAVProxy or MAVSDK install that
+`.ci/run` swallowed with `|| echo` would skip them): tests.helpers.clients fails a
 test whose client is missing when CI=true, skips it otherwise; .ci/run installs the clients
 with the documented command and no fallback."""
 

@@ -1,4 +1,4 @@
-"""The documentation says what the code does (issue 26): docs/INTERFACES.md gives the modes of
+"""The documentation says what the code does: docs/INTERFACES.md gives the modes of
 the identity the vehicles declare (PX4's, not ArduSub's 3 = AUTO / 19 = MANUAL), and the README
 is a newcomer's page that links the reference pages it no longer holds."""
 
@@ -34,8 +34,8 @@ def test_docs_links_resolve() -> None:
 
 
 def test_readme_is_a_newcomers_page_that_links_the_rest() -> None:
-    """Issue 26: 828 lines of dense prose, where a newcomer could not find that navigation is
-    ideal, where the parameters are documented or fleet's timeout."""
+    """The README is short enough for a newcomer to find that navigation is ideal, where the
+    parameters are documented and fleet's timeout, and links the pages that hold the rest."""
     text = (ROOT / "README.md").read_text()
     assert len(text.splitlines()) < 120
     for words in ("make demo", "make test", "make clients", "docs/img/paper-fig3.4-overview.png",

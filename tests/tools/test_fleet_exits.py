@@ -1,4 +1,4 @@
-"""``python -m gcs_tools.fleet`` tells the truth about how it ended (issue 26): left unarmed it
+"""``python -m gcs_tools.fleet`` tells the truth about how it ended: left unarmed it
 prints the plant's reason on its own stderr (not only in a temporary folder's plant.log) when
 ``--hold-timeout S`` runs out, waits for ever by default, and exits as mission.py does (1 on a
 failure, 130 on Ctrl-C, 143 on SIGTERM)."""

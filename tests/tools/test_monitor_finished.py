@@ -1,5 +1,5 @@
 """``python -m gcs_tools.monitor --run DIR`` on a run that has finished says so and exits 0
-(issue 26: it waited for ever), and stops by itself when the run it watches ends."""
+(rather than waiting for ever), and stops by itself when the run it watches ends."""
 
 from __future__ import annotations
 

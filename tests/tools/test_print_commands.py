@@ -1,4 +1,4 @@
-"""Issue 13: ``mission.py S --print-commands --ports auto`` prints lines that work pasted as
+"""``mission.py S --print-commands --ports auto`` prints lines that work pasted as
 printed on a shared machine: the plant gets the same --duration, and the attach line names each
 vehicle's GCS port (not the contract ports some other run may own)."""
 

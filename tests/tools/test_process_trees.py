@@ -1,4 +1,4 @@
-"""Issue 13: every tool stops every process it started on SIGTERM/SIGINT, and its children die
+"""Every tool stops every process it started on SIGTERM/SIGINT, and its children die
 with it even when it is SIGKILLed (gcs_tools.run.processes: PR_SET_PDEATHSIG)."""
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def test_fleet_leaves_no_process(tmp_path, sig):
     if sig == signal.SIGTERM:
         assert code == 128 + signal.SIGTERM
     elif sig == signal.SIGINT:
-        assert code == 128 + signal.SIGINT  # as mission.py (issue 26: it was 0)
+        assert code == 128 + signal.SIGINT  # as mission.py, not 0
 
 
 def test_popen_child_dies_with_its_parent_thread_exit(tmp_path):

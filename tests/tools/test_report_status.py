@@ -1,6 +1,6 @@
 """``python -m gcs_tools.report DIR`` keeps what happened to the run: the status and the
-``runner`` block of the summary.json that mission.py wrote (issue 26: a rebuilt report of an
-interrupted run said "completed" and lost its exit status), and without an earlier summary
+``runner`` block of the summary.json that mission.py wrote (a rebuilt report of an
+interrupted run must not say "completed" nor lose its exit status), and without an earlier summary
 it judges the status from the telemetry instead of assuming "completed"."""
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def test_telemetry_status() -> None:
 
 def test_link_line_says_delivered_and_lost_are_per_receiver() -> None:
     """3571 samples sent to two receivers each are 7142 receptions: "3571 sent, 7140
-    delivered" read as more delivered than sent (issue 26)."""
+    delivered" would read as more delivered than sent, so the line says per receiver."""
     s = {"scenario": "x", "status": "completed", "sim_time_s": 300.0, "duration_s": 300.0,
          "wall": {}, "thresholds": {"cross_track_m": 1.0, "formation_m": 0.5},
          "vehicles": {}, "formation": {}, "u_d_m_s": 1.5,
