@@ -202,12 +202,21 @@ class Relay:
     transmitted from the sender's true position), each step's records out as one encoded batch
     per receiver, and the count of records sent to each receiver so far (the ``rx_due`` the
     plant's state carries) and of packets taken from each sender (what its ``tx_count`` is
-    compared with)."""
+    compared with).
 
-    def __init__(self, medium: Medium) -> None:
+    ``listeners`` ({receiver: the vehicles it listens to}, None: every one): the modems' address
+    filters. Every fate is still drawn for every receiver (a frame a receiver ignores still
+    collides with the ones it wants, and each link keeps its own draws), but a receiver is sent
+    only the records of the vehicles it listens to (and of fixed stations): in a ring of 30 the
+    records of the 27 others would cost each vehicle a batch every control step."""
+
+    def __init__(self, medium: Medium,
+                 listeners: Mapping[int, Iterable[int]] | None = None) -> None:
         self.medium = medium
         self.taken = dict.fromkeys(medium.vehicles, 0)
         self.sent_to = dict.fromkeys(medium.vehicles, 0)
+        self.listeners = (None if listeners is None else
+                          {j: frozenset(listeners.get(j, ())) for j in medium.vehicles})
 
     def take(self, sender: int, data: bytes, t_now: float,
              positions: Mapping[int, Position]) -> None:
@@ -221,7 +230,13 @@ class Relay:
     def step(self, t: float, positions: Mapping[int, Position]) -> dict[int, bytes]:
         """{receiver: its batch of records settled at step t} (receivers with none left out)."""
         out = {}
+        listeners, vehicles = self.listeners, self.medium.vehicles
         for j, records in self.medium.step(t, positions).items():
+            if listeners is not None:
+                heard = listeners[j]
+                records = [r for r in records if r.sender in heard or r.sender not in vehicles]
+                if not records:
+                    continue
             self.sent_to[j] += len(records)
             out[j] = encode_records(records)
         return out

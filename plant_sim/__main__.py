@@ -83,6 +83,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                      "authenticate as the medium and apply the fleet's access control")
     zen.add_argument("--no-medium", action="store_true",
                      help="no medium: the vehicles hear nothing of each other (u_c = u_d)")
+    zen.add_argument("--medium-delivers", choices=("all", "linked"), default="all",
+                     help="whose packets' records the medium sends each vehicle: every "
+                     "vehicle's (default), or only those its formation.links name (its modem's "
+                     "address filter; what mission.py runs, as it uploads those links; a ground "
+                     "station that sets other FORM_G_<i> needs all). Every fate is drawn either "
+                     "way: only the records a vehicle would ignore are not sent")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
     overrides = {}
@@ -174,7 +180,9 @@ def open_medium(server: PlantServer, sc, args: argparse.Namespace, log: logging.
     bus = MediumBus(args.fleet, sc.ids, listen=args.zenoh_listen, connect=args.zenoh_connect,
                     router=args.zenoh_router, auth=auth).open()
     bus.spin = server.spin  # the announced packets are awaited like the answers
-    server.medium = MediumLink(server.world, sc.comms, bus, log)
+    listeners = ({j: sc.formation.neighbours(j) for j in sc.ids}
+                 if args.medium_delivers == "linked" else None)
+    server.medium = MediumLink(server.world, sc.comms, bus, log, listeners=listeners)
     log.info("medium up: fleet %s, %d vehicles%s", args.fleet, len(sc.ids),
              ", access control on" if auth is not None else "")
     return bus

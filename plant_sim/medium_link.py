@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterable, Mapping
 from typing import Protocol
 
 from comms import hil
@@ -72,10 +73,11 @@ class MediumLink:
     """The medium of one plant (module docstring)."""
 
     def __init__(self, world: World, config: LinkConfig, transport: Transport,
-                 log: logging.Logger, wait: float = SETTLE_WAIT) -> None:
+                 log: logging.Logger, wait: float = SETTLE_WAIT,
+                 listeners: Mapping[int, Iterable[int]] | None = None) -> None:
         self.world = world
         self.medium = Medium(config, world.ids, 1.0 / world.control_rate)
-        self.relay = Relay(self.medium)
+        self.relay = Relay(self.medium, listeners)  # comms.medium.Relay: the address filters
         self.transport = transport
         self.log = log
         self.wait = wait

@@ -44,6 +44,10 @@ class FormationSpec:
                 return w
         return 0.0
 
+    def neighbours(self, j: int) -> frozenset[int]:
+        """The vehicles i with gamma_ji > 0: those whose along-path positions (3.51) j uses."""
+        return frozenset(b if a == j else a for a, b, w in self.links if w > 0 and j in (a, b))
+
 
 @dataclass(frozen=True)
 class Controller:

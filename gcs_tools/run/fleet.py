@@ -106,7 +106,7 @@ class Fleet:
         launcher = Launcher()
         self.plant = self.procs.start(
             "plant", launcher.plant(self.scenario_file, self.ports, self.options,
-                                   self.fleet))
+                                   self.fleet, linked=not self.bare))
         for j in self.scenario.ids:
             params = () if self.bare else vehicle_parameters(self.scenario, j)
             argv = launcher.autopilot(j, self.scenario_file, self.ports, self.fleet,

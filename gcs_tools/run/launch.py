@@ -34,11 +34,13 @@ class Launcher:
 
     def plant(
         self, scenario_file: Path, ports: Mapping[int, VehiclePorts], options: RunOptions,
-        fleet: str = "default",
+        fleet: str = "default", linked: bool = True,
     ) -> list[str]:
-        """The plant, with the acoustic medium connected to every vehicle's Zenoh endpoint."""
+        """The plant, with the acoustic medium connected to every vehicle's Zenoh endpoint.
+        ``linked``: the vehicles get the scenario's links (uploaded or preset), so the medium
+        sends each only its linked neighbours' records (plant_sim --medium-delivers)."""
         argv = [self.python, "-m", "plant_sim", "--scenario", str(scenario_file),
-                "--fleet", fleet,
+                "--fleet", fleet, "--medium-delivers", "linked" if linked else "all",
                 "--truth", str(Path(scenario_file).with_name(TRUTH_FILE))]  # plant_sim.truth
         for j, p in ports.items():
             argv += ["--port", f"{j}={p.plant}", "--zenoh-connect", f"tcp/{LOOPBACK}:{p.zenoh}"]

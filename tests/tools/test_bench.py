@@ -227,3 +227,14 @@ def test_bench_against_a_baseline_tree_and_the_cost_of_a_run(tmp_path):
         before, after, ratio = versus[key]["wall_s"]
         assert ratio == pytest.approx(after / before, abs=1e-3)
     assert versus["cost"]["fixed_cpu_s"][0] == printed["baseline"]["cases"]["cost"]["fixed_cpu_s"]
+
+
+def test_pingpong_probe_prints_both_transports_on_both_layouts():
+    proc = subprocess.run([sys.executable, "-m", "bench.pingpong", "--rounds", "200"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    for key in ("udp_two_cpus", "udp_one_cpu", "unix_two_cpus", "unix_one_cpu"):
+        assert 0.0 < out[key]["wall_us"] < 100000.0
+        assert out[key]["parent_cpu_us"] >= 0.0
+    assert out["cpus"] >= 1
