@@ -153,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.phases", description=__doc__.split("\n")[0])
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "paper-fig3.4.yaml"))
     ap.add_argument("--duration", type=float, help="simulated s (default: the scenario's)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="run in real time (100 Hz paced to the wall) instead of lockstep")
     ap.add_argument("--cpu", action="store_true",
                     help="time the thread's CPU time, not wall time: what a call costs, without "
                     "the time other processes ran meanwhile (each timer costs ~1 us more)")
@@ -182,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["PYTHONPATH"] = os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
         _instrument("gcs")
-        run = Run(sc, work / "run", RunOptions(ports="auto", quiet=True, report=False),
+        run = Run(sc, work / "run", RunOptions(ports="auto", quiet=True, report=False,
+                                                   realtime=args.realtime),
                   Launcher(python=str(python)))
         code = run.execute()
         os.environ[OUT_ENV] = str(timers)
@@ -192,8 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(table(timers)))
         if stats:
             s = json.loads(stats)
+            median = s["cycle_median_us"]
             print(f"run: {s['sim_s']:.0f} s simulated in {s['wall_s']:.2f} s wall "
-                  f"({s['realtime_factor']:.1f}x), cycle median {s['cycle_median_us']:.0f} us")
+                  f"({s['realtime_factor']:.1f}x), cycle median "
+                  + ("-" if median is None else f"{median:.0f} us")
+                  + (f", missed {s['missed_fraction']:.1%}" if s.get("mode") == "realtime"
+                     else ""))
     return code
 
 

@@ -69,6 +69,7 @@ class Medium:
     def __init__(self, config: LinkConfig, vehicle_ids: Iterable[int], step: float) -> None:
         self.config = config
         self.vehicles = tuple(sorted(set(vehicle_ids)))
+        self.deaf_to: dict[int, frozenset[int]] | None = None  # Relay's address filters
         check_tdma(config, len(self.vehicles))
         self.dt = step
         min_latency = config.airtime if config.range_latency else float(config.latency)
@@ -130,6 +131,10 @@ class Medium:
         from its true ``position``, for ``receivers`` (default: every other vehicle)."""
         to = tuple(j for j in (self.vehicles if receivers is None else receivers)
                    if j != sender and j in self.vehicles)
+        if self.deaf_to is not None and sender in self.vehicles:
+            # Without the acoustic model a frame a receiver ignores changes nothing of its other
+            # links (each link draws from its own generator): its fate need not be drawn.
+            to = tuple(j for j in to if sender not in self.deaf_to[j])
         if sender in self._media:
             self._media[sender].transmitted(t_sent)  # its own modem is deaf meanwhile
         self.transmitted += 1
@@ -217,6 +222,9 @@ class Relay:
         self.sent_to = dict.fromkeys(medium.vehicles, 0)
         self.listeners = (None if listeners is None else
                           {j: frozenset(listeners.get(j, ())) for j in medium.vehicles})
+        if self.listeners is not None and medium.config.loss.acoustic is None:
+            medium.deaf_to = {j: frozenset(medium.vehicles) - heard
+                              for j, heard in self.listeners.items()}
 
     def take(self, sender: int, data: bytes, t_now: float,
              positions: Mapping[int, Position]) -> None:
