@@ -43,6 +43,15 @@ and connection retries every 0.1 s up to 1 s, so the start order of the vehicles
 With a ``router`` endpoint the session is a client of that router instead (vehicles on several
 hosts).
 
+Transport: Zenoh's low-latency unicast transport (``transport/unicast/lowlatency``, QoS off),
+which both ends of a link must ask for (every session made here does; a peer that does not gets
+Zenoh's default transport). A put is written to the link by the thread that calls it instead of
+being queued for Zenoh's transmit thread and batched: on the 2-CPU machine each of the medium's
+two hops per packet cost a wake-up of that thread on a CPU the control loops need, and the paper
+mission ran about a quarter faster without them (bench/README.md, "Zenoh's low-latency
+transport"). It does not fragment: a message must fit one batch (64 KiB); the largest the fleet
+sends is a preflight plan of at most 1000 segments (autopilot.mission_store.MAX_ITEMS), 8 KB.
+
 Threading: the medium's record batches (a vehicle's ``rx``) and the vehicles' packets (the
 medium's ``along/*``) are appended to a deque (``maxlen`` newest kept) by a Python callback on
 Zenoh's receive thread, which also sets an Event, and wait there until the control loop takes
@@ -138,6 +147,11 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
         router = tls_endpoints([router])[0] if router is not None else None
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/delay", "0")
+    # The low-latency transport (module docstring, "Transport"): a put is written to the link
+    # by the calling thread, not handed to Zenoh's transmit thread. It needs QoS off (it keeps
+    # no priorities, and the fleet uses none) and is negotiated: both ends must ask for it.
+    config.insert_json5("transport/unicast/lowlatency", "true")
+    config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("connect/retry", json.dumps(_RETRY))
     if router is not None:
         if listen or connect:
@@ -147,6 +161,8 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
     else:
         config.insert_json5("mode", json.dumps("peer"))
         config.insert_json5("scouting/gossip/enabled", "true")
+        config.insert_json5("scouting/gossip/autoconnect_strategy",
+                            json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
         # Peers that only connect to a common one reach each other through gossip only if they
         # listen too (a peer does not route between two others): default to an ephemeral
         # loopback port.
