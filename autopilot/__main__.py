@@ -311,7 +311,10 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
     """Answer every sensor sample waiting on the plant socket; True if any arrived.
 
     The actuator command goes out before the neighbour broadcast and the telemetry: the plant
-    (and every other vehicle in the lockstep) waits for the former only.
+    (and every other vehicle in the lockstep) waits for the former only. After it the process
+    yields its CPU once: a vehicle pinned to the same CPU whose state is waiting (or the plant,
+    woken by the answer) runs before this one's telemetry, which nothing waits for (measured:
+    bench/README.md, "Zenoh's low-latency transport").
     """
     got = False
     while True:
@@ -346,6 +349,7 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
                 plant.send(answer)
             except OSError:
                 pass
+            os.sched_yield()  # the others first (docstring)
             vehicle.after_command()
             status = ins.due_status(sample.time_usec) if ins is not None else None
             if status is not None and vehicle.gcs is not None:

@@ -136,19 +136,19 @@ class PlantServer:
     # ------------------------------------------------------------------ I/O
     def _send_state(self) -> None:
         t_us = self.t_us
-        if self.truth is not None:
-            self.truth.record(t_us, self.world.states)  # plant_sim.truth
         medium = self.medium
         if self.world.nav_sensors is not None:  # navigation: ins (plant_sim.nav_sensors)
             self._send_measurements(t_us, medium)
-            return
-        for p, row in zip(self.ports, self.world.navigation(), strict=True):
-            if p.addr is not None:
-                prefix = medium.state_prefix(p, t_us) if medium is not None else b""
-                try:
-                    p.send(prefix + p.framer.state(t_us, row))
-                except OSError as e:
-                    self.log.debug("send to vehicle %d failed: %s", p.sysid, e)
+        else:
+            for p, row in zip(self.ports, self.world.navigation(), strict=True):
+                if p.addr is not None:
+                    prefix = medium.state_prefix(p, t_us) if medium is not None else b""
+                    try:
+                        p.send(prefix + p.framer.state(t_us, row))
+                    except OSError as e:
+                        self.log.debug("send to vehicle %d failed: %s", p.sysid, e)
+        if self.truth is not None:  # after the states: written while the vehicles compute
+            self.truth.record(t_us, self.world.states)  # plant_sim.truth
 
     def _send_measurements(self, t_us: int, medium: MediumLink | None) -> None:
         for p, sample in zip(self.ports, self.world.nav_samples(t_us), strict=True):
