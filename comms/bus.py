@@ -53,12 +53,16 @@ transport"). It does not fragment: a message must fit one batch (64 KiB); the la
 sends is a preflight plan of at most 1000 segments (autopilot.mission_store.MAX_ITEMS), 8 KB.
 
 Threading: the medium's record batches (a vehicle's ``rx``) and the vehicles' packets (the
-medium's ``along/*``) are appended to a deque (``maxlen`` newest kept) by a Python callback on
-Zenoh's receive thread, which also sets an Event, and wait there until the control loop takes
-them with :meth:`drain`; a step that is owed something blocks on :meth:`wait` (no polling).
-Neither comes every step (a packet per vehicle and period, records at the steps they are due),
-so the callback's GIL costs little. A Python callback there had to take the GIL from the
-control loop for every sample, which slowed the SITL (measured: bench/README.md, fourth pass).
+medium's ``along/*``) wait in a ring channel of each subscriber (``maxlen`` newest kept; Zenoh's
+receive thread only pushes into it, without Python or the GIL) until the control loop takes
+them (:class:`ChannelInbox`); a step that is owed something polls the channel in
+:meth:`~FormationBus.wait`, yielding the CPU, for the process's busy-wait budget and then at
+growing pauses (comms.busy_wait.poll_wait), bounded by its timeout. Neither comes every step (a
+packet per vehicle and period, records at the steps they are due), and each wait is for data
+the lockstep announced. A Python callback that set an Event instead ran in Zenoh's thread,
+which had to take the GIL from the control loop, and the waiting loop then took it back: 60-80 us
+from the callback to the loop on the 2-CPU machine, at each of the medium's two hops per packet
+(measured: bench/README.md, "Zenoh's low-latency transport").
 The liveliness callbacks (rare) append to a deque and never call Zenoh or block, since a
 blocking callback stalls delivery. The linkage-row queryable's callback only replies with the
 bytes the control loop last stored (one reference, replaced whole), which is what a Zenoh
@@ -83,7 +87,7 @@ from types import TracebackType
 
 import zenoh
 
-from comms.busy_wait import wait_event
+from comms.busy_wait import poll_wait
 from comms.payload import decode_gamma_row, decode_plan, encode_gamma_row, encode_plan
 from comms.zenoh_auth import Auth, tls_endpoints
 
@@ -178,6 +182,35 @@ def check_fleet(fleet: str) -> None:
                          " (it is one Zenoh key chunk)")
 
 
+class ChannelInbox:
+    """The samples of one subscriber's ring channel, taken by the control loop: Zenoh's
+    receive thread only pushes into the channel (no Python, no GIL)."""
+
+    def __init__(self) -> None:
+        self.channel: zenoh.Subscriber | None = None
+        self._held: list[zenoh.Sample] = []  # taken off the channel by wait(), not yet drained
+
+    def take(self) -> list[zenoh.Sample]:
+        out, self._held = self._held, []
+        channel = self.channel
+        if channel is not None:
+            while (sample := channel.try_recv()) is not None:
+                out.append(sample)
+        return out
+
+    def _ready(self) -> bool:
+        if self._held:
+            return True
+        sample = self.channel.try_recv() if self.channel is not None else None
+        if sample is None:
+            return False
+        self._held.append(sample)
+        return True
+
+    def wait(self, timeout: float, spin: float) -> bool:
+        return poll_wait(self._ready, timeout, spin)
+
+
 class MediumBus:
     """The medium's Zenoh side (plant_sim.medium_link): every vehicle's packets in, each
     receiver's records out. Threading as :class:`FormationBus`: the packets wait in a ring
@@ -194,8 +227,7 @@ class MediumBus:
         self._session: zenoh.Session | None = None
         self._sub: zenoh.Subscriber | None = None
         self._pubs: dict[int, zenoh.Publisher] = {}
-        self._inbox: deque[tuple[int, bytes]] = deque(maxlen=maxlen)
-        self._arrived = threading.Event()
+        self._inbox = ChannelInbox()
         self.spin = 0.0  # wall s :meth:`wait` polls before it blocks (the plant's budget)
         self.bad_keys = 0
 
@@ -204,8 +236,9 @@ class MediumBus:
             return self
         self._session = zenoh.open(self._config)
         try:
-            self._sub = self._session.declare_subscriber(along_key(self.fleet, "*"),
-                                                         self._on_packet)
+            self._sub = self._session.declare_subscriber(
+                along_key(self.fleet, "*"), zenoh.handlers.RingChannel(self._maxlen))
+            self._inbox.channel = self._sub
             for j in self.vehicles:
                 self._pubs[j] = self._session.declare_publisher(
                     rx_key(self.fleet, j), reliability=zenoh.Reliability.RELIABLE,
@@ -228,25 +261,20 @@ class MediumBus:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _on_packet(self, sample: zenoh.Sample) -> None:
-        """Zenoh thread: keep the packet and wake a waiting plant (append and set only). A
-        callback rather than a ring channel: the plant waits for announced packets, and an
-        Event wakes it without polling (a packet per vehicle and period, not per step)."""
-        try:
-            self._inbox.append((_sender(sample.key_expr), sample.payload.to_bytes()))
-        except (ValueError, IndexError):
-            self.bad_keys += 1
-        self._arrived.set()
-
     def drain(self) -> list[tuple[int, bytes]]:
         """Every (sender, packet) handed over since the last call, each sender's in order."""
-        self._arrived.clear()
-        return FormationBus._take(self._inbox)
+        out = []
+        for sample in self._inbox.take():
+            try:
+                out.append((_sender(sample.key_expr), sample.payload.to_bytes()))
+            except (ValueError, IndexError):
+                self.bad_keys += 1
+        return out
 
     def wait(self, timeout: float) -> bool:
-        """Block until a packet arrived since the last drain, at most ``timeout`` wall s
-        (polled, yielding, for the first ``spin`` s: comms.busy_wait)."""
-        return wait_event(self._arrived, timeout, self.spin)
+        """Until a packet arrived since the last drain, at most ``timeout`` wall s (polled,
+        yielding, for the first ``spin`` s, then at growing pauses: comms.busy_wait)."""
+        return self._inbox.wait(timeout, self.spin)
 
     def send(self, receiver: int, batch: bytes) -> None:
         """One step's records to ``receiver``."""
@@ -276,8 +304,7 @@ class FormationBus:
         self._keep: list[object] = []  # the liveliness token: alive as long as the session
         self._subs: dict[int, object] = {}  # neighbour -> its liveliness subscriber
         self._rx: zenoh.Subscriber | None = None  # the medium's records to this vehicle
-        self._records: deque[bytes] = deque(maxlen=maxlen)
-        self._records_in = threading.Event()
+        self._records = ChannelInbox()
         self.spin = 0.0  # wall s :meth:`wait` polls before it blocks (the autopilot's budget)
         self._gamma_payload = encode_gamma_row({})  # replaced whole, read by the Zenoh thread
         self.bad_rows = 0  # linkage-row replies that did not decode
@@ -297,7 +324,8 @@ class FormationBus:
                 along_key(self.fleet, self.sysid), reliability=zenoh.Reliability.RELIABLE,
                 congestion_control=zenoh.CongestionControl.BLOCK)
             self._rx = session.declare_subscriber(rx_key(self.fleet, self.sysid),
-                                                  self._on_records)
+                                                  zenoh.handlers.RingChannel(self._maxlen))
+            self._records.channel = self._rx
             self._keep.append(
                 session.liveliness().declare_token(alive_key(self.fleet, self.sysid)))
             self._keep.append(session.declare_queryable(gamma_key(self.fleet, self.sysid),
@@ -457,22 +485,15 @@ class FormationBus:
             except IndexError:
                 return out
 
-    def _on_records(self, sample: zenoh.Sample) -> None:
-        """Zenoh thread: keep the batch and wake a waiting step (append and set only; a batch
-        comes only at the steps with records for this vehicle, not every step)."""
-        self._records.append(sample.payload.to_bytes())
-        self._records_in.set()
-
     def drain(self) -> list[bytes]:
         """Every record batch the medium sent this vehicle since the last call, in its order
         (Zenoh keeps a publisher's order)."""
-        self._records_in.clear()
-        return self._take(self._records)
+        return [sample.payload.to_bytes() for sample in self._records.take()]
 
     def wait(self, timeout: float) -> bool:
-        """Block until a batch arrived since the last drain, at most ``timeout`` wall s
-        (polled, yielding, for the first ``spin`` s: comms.busy_wait)."""
-        return wait_event(self._records_in, timeout, self.spin)
+        """Until a batch arrived since the last drain, at most ``timeout`` wall s (polled,
+        yielding, for the first ``spin`` s, then at growing pauses: comms.busy_wait)."""
+        return self._records.wait(timeout, self.spin)
 
     def drain_events(self) -> list[LivelinessEvent]:
         """Every liveliness change of the neighbours since the last call."""

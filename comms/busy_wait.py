@@ -3,8 +3,9 @@
 In lockstep each process sleeps and is woken several times a control period; a blocking wait
 costs CPU per wake-up, and code run after a CPU has idled runs slower. A waiter may therefore
 first poll for up to a budget of ``spin`` s, yielding the CPU between polls (``sched_yield``: a
-runnable process or thread on the same CPU goes first; it releases the GIL, so a Zenoh thread
-can run the callback a waiter polls for), then block.
+runnable process or thread on the same CPU goes first, Zenoh's receive thread among them), then
+block (:func:`wait_readable`: a socket) or poll at growing pauses (:func:`poll_wait`: a Zenoh
+ring channel, which has no wake-up a loop could block on without a Python callback).
 
 Budgets (:func:`budget`): none in real time (answers are not expected within a budget there);
 else a process's ``--spin-us`` flag when given (``mission.py`` sets each autopilot's from its
@@ -22,7 +23,6 @@ import math
 import os
 import select
 import socket
-import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import TypeVar
@@ -30,6 +30,8 @@ from typing import TypeVar
 SPIN_ENV = "SITL_SPIN_US"
 PLANT_SPIN = 1e-3  # s of yielding busy wait before blocking, by default (module docstring)
 AUTOPILOT_SPIN = 0.5e-3
+FIRST_PAUSE = 20e-6  # s: the first sleep of a poll_wait past its spin budget
+MAX_PAUSE = 1e-3
 OFF = {SPIN_ENV: "0"}  # the environment of processes that must not spin (several runs at once)
 
 T = TypeVar("T")
@@ -83,13 +85,18 @@ def wait_readable(socks: Sequence[socket.socket], timeout: float,
         return []
 
 
-def wait_event(event: threading.Event, timeout: float, spin: float = 0.0) -> bool:
-    """``event.wait(timeout)``, polled for up to ``spin`` s first: a hop that comes within the
-    budget then costs no sleep and wake-up of the waiting thread."""
-    if spin > 0.0:
-        if poll(event.is_set, min(spin, timeout)):
-            return True
-        timeout -= spin
-        if timeout <= 0.0:
-            return event.is_set()
-    return event.wait(timeout)
+def poll_wait(ready: Callable[[], bool], timeout: float, spin: float = 0.0) -> bool:
+    """``ready()`` until true, at most ``timeout`` s: polled, yielding, for up to ``spin`` s,
+    then at pauses growing from ``FIRST_PAUSE`` to ``MAX_PAUSE``."""
+    if spin > 0.0 and poll(ready, min(spin, timeout)):
+        return True
+    clock = time.perf_counter
+    end = clock() + timeout - (spin if spin > 0.0 else 0.0)
+    pause = FIRST_PAUSE
+    while not ready():
+        left = end - clock()
+        if left <= 0.0:
+            return False
+        time.sleep(min(pause, left))
+        pause = min(2.0 * pause, MAX_PAUSE)
+    return True

@@ -30,15 +30,23 @@ def test_budget(monkeypatch, env, flag, realtime, expected):
     assert busy_wait.OFF == {busy_wait.SPIN_ENV: "0"}
 
 
-def test_wait_event_sees_a_set_from_another_thread_within_the_budget_and_times_out_without():
+def test_poll_wait_sees_a_set_from_another_thread_within_the_budget_and_times_out_without():
     event = threading.Event()
     threading.Timer(0.002, event.set).start()
     t0 = time.perf_counter()
-    assert busy_wait.wait_event(event, 5.0, spin=1.0)
+    assert busy_wait.poll_wait(event.is_set, 5.0, spin=1.0)
     assert time.perf_counter() - t0 < 1.0
     event.clear()
+    threading.Timer(0.05, event.set).start()  # past the budget: seen at one of the pauses
     t0 = time.perf_counter()
-    assert not busy_wait.wait_event(event, 0.05, spin=0.02)  # 20 ms polled, then 30 ms blocked
+    assert busy_wait.poll_wait(event.is_set, 5.0, spin=0.01)
+    assert 0.045 < time.perf_counter() - t0 < 1.0
+    event.clear()
+    t0 = time.perf_counter()
+    assert not busy_wait.poll_wait(event.is_set, 0.05, spin=0.02)  # 20 ms polled, 30 ms paused
+    assert 0.045 < time.perf_counter() - t0 < 1.0
+    t0 = time.perf_counter()
+    assert not busy_wait.poll_wait(event.is_set, 0.05)  # no budget: paused from the start
     assert 0.045 < time.perf_counter() - t0 < 1.0
 
 

@@ -299,3 +299,25 @@ def test_a_process_using_the_bus_exits_promptly():
             if child.poll() is None:
                 child.kill()
                 child.wait(5.0)
+
+
+def test_waits_return_when_the_hop_arrives_and_time_out_when_nothing_comes():
+    """FormationBus.wait (the medium's records) and MediumBus.wait (a vehicle's packet) poll
+    their ring channel: True once a sample is in (and drain then holds it), False after the
+    timeout when nothing was sent, whether or not they spin first."""
+    port = free_port()
+    with FormationBus("waits", 1, [], listen=[endpoint(port)]) as bus, \
+            MediumBus("waits", [1], connect=[endpoint(port)]) as medium:
+        relay_until_routed({1: bus}, medium)
+        for spin in (0.0, 0.5e-3):
+            bus.spin = medium.spin = spin
+            t0 = time.monotonic()
+            assert not bus.wait(0.05) and not medium.wait(0.05)
+            assert time.monotonic() - t0 >= 0.095
+            medium.send(1, encode_records([Record(2, "delivered", 10_000, 0.01, 0.0, b"x")]))
+            assert bus.wait(5.0)
+            assert [r.data for b in bus.drain() for r in decode_records(b)] == [b"x"]
+            bus.publish(encode(3, 0, 7.0))
+            assert medium.wait(5.0)
+            assert [(i, decode(d).xi) for i, d in medium.drain()] == [(1, 7.0)]
+            assert bus.drain() == [] and medium.drain() == []
