@@ -314,7 +314,7 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
     (and every other vehicle in the lockstep) waits for the former only. After it the process
     yields its CPU once: a vehicle pinned to the same CPU whose state is waiting (or the plant,
     woken by the answer) runs before this one's telemetry, which nothing waits for (measured:
-    bench/README.md, "Zenoh's low-latency transport").
+    bench/README.md, "the medium's hops").
     """
     got = False
     while True:

@@ -43,14 +43,12 @@ and connection retries every 0.1 s up to 1 s, so the start order of the vehicles
 With a ``router`` endpoint the session is a client of that router instead (vehicles on several
 hosts).
 
-Transport: Zenoh's low-latency unicast transport (``transport/unicast/lowlatency``, QoS off),
-which both ends of a link must ask for (every session made here does; a peer that does not gets
-Zenoh's default transport). A put is written to the link by the thread that calls it instead of
-being queued for Zenoh's transmit thread and batched: on the 2-CPU machine each of the medium's
-two hops per packet cost a wake-up of that thread on a CPU the control loops need, and the paper
-mission ran about a quarter faster without them (bench/README.md, "Zenoh's low-latency
-transport"). It does not fragment: a message must fit one batch (64 KiB); the largest the fleet
-sends is a preflight plan of at most 1000 segments (autopilot.mission_store.MAX_ITEMS), 8 KB.
+Transport: Zenoh's default unicast transport. Its low-latency transport
+(``transport/unicast/lowlatency``: a put written by the calling thread, no transmit thread)
+made the paper mission about a tenth faster, but it deadlocked 30 peers in a run: a receive
+thread answering gossip held the routing lock while it blocked writing to a peer whose receive
+thread did the same, so no packet reached the medium and the plant hung in ``close`` (measured
+with zenoh 1.10.2: bench/README.md, "the medium's hops"). Not used.
 
 Threading: the medium's record batches (a vehicle's ``rx``) and the vehicles' packets (the
 medium's ``along/*``) wait in a ring channel of each subscriber (``maxlen`` newest kept; Zenoh's
@@ -62,7 +60,7 @@ packet per vehicle and period, records at the steps they are due), and each wait
 the lockstep announced. A Python callback that set an Event instead ran in Zenoh's thread,
 which had to take the GIL from the control loop, and the waiting loop then took it back: 60-80 us
 from the callback to the loop on the 2-CPU machine, at each of the medium's two hops per packet
-(measured: bench/README.md, "Zenoh's low-latency transport").
+(measured: bench/README.md, "the medium's hops").
 The liveliness callbacks (rare) append to a deque and never call Zenoh or block, since a
 blocking callback stalls delivery. The linkage-row queryable's callback only replies with the
 bytes the control loop last stored (one reference, replaced whole), which is what a Zenoh
@@ -151,11 +149,6 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
         router = tls_endpoints([router])[0] if router is not None else None
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/delay", "0")
-    # The low-latency transport (module docstring, "Transport"): a put is written to the link
-    # by the calling thread, not handed to Zenoh's transmit thread. It needs QoS off (it keeps
-    # no priorities, and the fleet uses none) and is negotiated: both ends must ask for it.
-    config.insert_json5("transport/unicast/lowlatency", "true")
-    config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("connect/retry", json.dumps(_RETRY))
     if router is not None:
         if listen or connect:
@@ -165,8 +158,6 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
     else:
         config.insert_json5("mode", json.dumps("peer"))
         config.insert_json5("scouting/gossip/enabled", "true")
-        config.insert_json5("scouting/gossip/autoconnect_strategy",
-                            json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
         # Peers that only connect to a common one reach each other through gossip only if they
         # listen too (a peer does not route between two others): default to an ephemeral
         # loopback port.
