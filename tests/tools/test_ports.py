@@ -47,8 +47,11 @@ def test_port_allocator_draws_below_the_ephemeral_range() -> None:
         busy = taken.getsockname()[1]
         with _bind_below_ephemeral(busy + 1) as probe:
             free = probe.getsockname()[1]
-        alloc = PortAllocator(rng=_Scripted([busy, free]))
-        assert alloc.udp() == free
+        draws = _Scripted([busy, free])
+        got = PortAllocator(rng=draws).udp()
+        # The held port was drawn first and skipped. The probe's port is the next draw, unless
+        # a process beside this one (a parallel suite) bound it meanwhile: then a later draw.
+        assert got != busy and draws.values == [] and ports.LOWEST_PORT <= got < lo
 
 
 def test_port_allocator_without_room_below_the_ephemeral_range(monkeypatch) -> None:
@@ -64,7 +67,7 @@ class _Scripted(random.Random):
         self.values = values
 
     def randint(self, a: int, b: int) -> int:
-        return self.values.pop(0)
+        return self.values.pop(0) if self.values else super().randint(a, b)
 
 
 def test_plan_ports_contract_and_auto() -> None:
