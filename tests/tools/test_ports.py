@@ -90,17 +90,24 @@ def test_a_port_drawn_by_one_process_is_not_drawn_by_another_until_it_exits() ->
 
     from tests.helpers import ROOT
 
-    with _bind_below_ephemeral(ports.LOWEST_PORT + 500) as probe:
-        port = probe.getsockname()[1]
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from gcs_tools.run import ports; "
-         f"print(ports.reserve({port}), flush=True); sys.stdin.read()"],
-        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    # A probed port is released before the holder reserves it: another suite on this machine
+    # may take it meanwhile, so a port the holder could not reserve is probed anew.
+    for attempt in range(20):
+        with _bind_below_ephemeral(ports.LOWEST_PORT + 500 + 50 * attempt) as probe:
+            port = probe.getsockname()[1]
+        holder = subprocess.Popen(
+            [sys.executable, "-c", "import sys; from gcs_tools.run import ports; "
+             f"print(ports.reserve({port}), flush=True); sys.stdin.read()"],
+            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert holder.stdout is not None
+        if holder.stdout.readline().strip() == "True":
+            break
+        holder.communicate("", timeout=30)
+    else:
+        pytest.fail("no port could be reserved in 20 tries")
     try:
-        assert holder.stdout is not None and holder.stdout.readline().strip() == "True"
-        with _bind_below_ephemeral(port + 1) as probe:
-            other = probe.getsockname()[1]
-        assert PortAllocator(rng=_Scripted([port, other])).udp() == other  # held elsewhere
+        draws = _Scripted([port])
+        assert PortAllocator(rng=draws).udp() != port and draws.values == []  # held elsewhere
     finally:
         holder.communicate("", timeout=30)
     assert PortAllocator(rng=_Scripted([port])).udp() == port  # free again after its exit
