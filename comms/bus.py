@@ -242,6 +242,7 @@ class MediumBus:
     def close(self) -> None:
         session, self._session = self._session, None
         self._sub = None
+        self._inbox.channel = None  # a closed subscriber is not polled
         self._pubs.clear()
         if session is not None:
             session.close()
@@ -359,6 +360,7 @@ class FormationBus:
         """Close the session (idempotent); its subscribers and token go with it."""
         session, self._session = self._session, None
         self._publisher = self._plan_publisher = self._plan_sub = self._rx = None
+        self._records.channel = None  # a closed subscriber is not polled
         self._keep.clear()
         self._subs.clear()
         if session is not None:
