@@ -34,6 +34,7 @@ from autopilot.mission_store import MissionServer
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
 from comms import busy_wait, hil, plant_link, safety_text
+from comms.bus import MESH_HELP
 from comms.config import ConfigError
 from comms.mavudp import load_signing_key
 from comms.plant_link import AutopilotEndpoint
@@ -103,6 +104,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="Zenoh endpoint of another vehicle to connect to (repeatable)")
     ap.add_argument("--zenoh-router", metavar="ENDPOINT",
                     help="connect to a Zenoh router instead (client mode, for several hosts)")
+    ap.add_argument("--zenoh-mesh", action="store_true", help=MESH_HELP)
     ap.add_argument("--zenoh-auth", metavar="DIR",
                     help="the fleet's credentials (python -m comms.credentials DIR): "
                     "authenticate as vehicle J under the fleet's access control")

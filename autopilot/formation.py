@@ -121,7 +121,8 @@ class Formation:
         auth_dir = getattr(args, "zenoh_auth", None)
         auth = load_auth(auth_dir, vehicle_user(args.sysid), args.fleet) if auth_dir else None
         bus = FormationBus(args.fleet, args.sysid, [], listen=args.zenoh_listen,
-                           connect=args.zenoh_connect, router=args.zenoh_router, auth=auth)
+                           connect=args.zenoh_connect, router=args.zenoh_router, auth=auth,
+                           mesh=getattr(args, "zenoh_mesh", False))
         with bus:
             yield cls(args.sysid, config, ids, bus, control_period, log, known, wait)
 

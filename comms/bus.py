@@ -43,12 +43,18 @@ and connection retries every 0.1 s up to 1 s, so the start order of the vehicles
 With a ``router`` endpoint the session is a client of that router instead (vehicles on several
 hosts).
 
-Transport: Zenoh's default unicast transport. Its low-latency transport
-(``transport/unicast/lowlatency``: a put written by the calling thread, no transmit thread)
-made the paper mission about a tenth faster, but it deadlocked 30 peers in a run: a receive
-thread answering gossip held the routing lock while it blocked writing to a peer whose receive
-thread did the same, so no packet reached the medium and the plant hung in ``close`` (measured
-with zenoh 1.10.2: bench/README.md, "the medium's hops"). Not used.
+Mesh (``mesh=True``, ``--zenoh-mesh``: what gcs_tools/mission.py launches on one host): the
+endpoints given already link every pair (each vehicle connects to the lower ids', the medium to
+every vehicle), so gossip is off and the links use Zenoh's low-latency transport
+(``transport/unicast/lowlatency``, QoS off): a put is written to the socket by the calling
+thread, instead of being queued for a transmit thread that must first be woken on a CPU the
+control loops need. Each of the medium's two hops per packet is on the lockstep's critical
+path (bench/README.md, "the medium's hops" and "the low-latency mesh"). Not with gossip: 30
+gossiping low-latency peers deadlocked (a receive thread answering gossip held the routing lock
+while it blocked writing to a peer whose receive thread did the same, zenoh 1.10.2), and two
+that connected to each other at once, directly and through gossip, could lose their link. Both
+ends negotiate the transport, so a mesh peer linked to one without it (a router, a peer started
+by hand) uses the default transport on that link.
 
 Threading: the medium's record batches (a vehicle's ``rx``) and the vehicles' packets (the
 medium's ``along/*``) wait in a ring channel of each subscriber (``maxlen`` newest kept; Zenoh's
@@ -92,6 +98,9 @@ from comms.zenoh_auth import Auth, tls_endpoints
 _FLEET_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 TLS_ANY_PORT = "tls/127.0.0.1:0"
+MESH_HELP = ("every pair of the fleet's peers is linked by the endpoints given (each vehicle "
+             "connects to the lower ids', the medium to every vehicle: what mission.py "
+             "launches): Zenoh's gossip off and its low-latency transport on (comms.bus)")
 _RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2.0}
 
 
@@ -138,9 +147,11 @@ def _reply(query: zenoh.Query, key: str, payload: bytes) -> None:
 
 
 def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
-                   router: str | None = None, auth: Auth | None = None) -> zenoh.Config:
+                   router: str | None = None, auth: Auth | None = None,
+                   mesh: bool = False) -> zenoh.Config:
     """The Zenoh configuration described in the module docstring (``auth``: this identity's
-    credentials and the fleet's ACL, comms.zenoh_auth)."""
+    credentials and the fleet's ACL, comms.zenoh_auth; ``mesh``: the endpoints given to the
+    fleet's peers already link every pair, so gossip is off and the transport low-latency)."""
     config = zenoh.Config()
     if auth is not None:  # mutual TLS and the fleet's ACL: every endpoint is TLS
         auth.apply(config)
@@ -157,7 +168,10 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
         config.insert_json5("connect/endpoints", json.dumps([router]))
     else:
         config.insert_json5("mode", json.dumps("peer"))
-        config.insert_json5("scouting/gossip/enabled", "true")
+        config.insert_json5("scouting/gossip/enabled", json.dumps(not mesh))
+        if mesh:
+            config.insert_json5("transport/unicast/lowlatency", "true")
+            config.insert_json5("transport/unicast/qos/enabled", "false")
         # Peers that only connect to a common one reach each other through gossip only if they
         # listen too (a peer does not route between two others): default to an ephemeral
         # loopback port.
@@ -209,11 +223,11 @@ class MediumBus:
 
     def __init__(self, fleet: str, vehicles: Iterable[int], *, listen: Sequence[str] = (),
                  connect: Sequence[str] = (), router: str | None = None, maxlen: int = 65536,
-                 auth: Auth | None = None) -> None:
+                 auth: Auth | None = None, mesh: bool = False) -> None:
         check_fleet(fleet)
         self.fleet = fleet
         self.vehicles = tuple(sorted(set(vehicles)))
-        self._config = session_config(listen, connect, router, auth)
+        self._config = session_config(listen, connect, router, auth, mesh)
         self._maxlen = maxlen
         self._session: zenoh.Session | None = None
         self._sub: zenoh.Subscriber | None = None
@@ -281,12 +295,12 @@ class FormationBus:
     def __init__(self, fleet: str, sysid: int, neighbours: Iterable[int], *,
                  listen: Sequence[str] = (), connect: Sequence[str] = (),
                  router: str | None = None, maxlen: int = 4096,
-                 auth: Auth | None = None) -> None:
+                 auth: Auth | None = None, mesh: bool = False) -> None:
         check_fleet(fleet)
         self.fleet = fleet
         self.sysid = sysid
         self.neighbours = tuple(sorted(set(neighbours) - {sysid}))
-        self._config = session_config(listen, connect, router, auth)
+        self._config = session_config(listen, connect, router, auth, mesh)
         self._maxlen = maxlen  # samples kept per neighbour between two drain() calls
         self._events: deque[LivelinessEvent] = deque(maxlen=maxlen)
         self._alive: set[int] = set()

@@ -19,6 +19,7 @@ import math
 import signal
 import sys
 
+from comms.bus import MESH_HELP
 from comms.config import ConfigError
 from comms.ports import PLANT_PORT_BASE
 from plant_sim.jit_startup import skip_blas_probe
@@ -78,6 +79,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                      help="Zenoh endpoint of a vehicle to connect to (repeatable)")
     zen.add_argument("--zenoh-router", metavar="ENDPOINT",
                      help="connect to a Zenoh router instead (client mode, for several hosts)")
+    zen.add_argument("--zenoh-mesh", action="store_true", help=MESH_HELP)
     zen.add_argument("--zenoh-auth", metavar="DIR",
                      help="the fleet's credentials (python -m comms.credentials DIR): "
                      "authenticate as the medium and apply the fleet's access control")
@@ -178,7 +180,7 @@ def open_medium(server: PlantServer, sc, args: argparse.Namespace, log: logging.
 
     auth = load_auth(args.zenoh_auth, MEDIUM, args.fleet) if args.zenoh_auth else None
     bus = MediumBus(args.fleet, sc.ids, listen=args.zenoh_listen, connect=args.zenoh_connect,
-                    router=args.zenoh_router, auth=auth).open()
+                    router=args.zenoh_router, auth=auth, mesh=args.zenoh_mesh).open()
     bus.spin = server.spin  # the announced packets are awaited like the answers
     listeners = ({j: sc.formation.neighbours(j) for j in sc.ids}
                  if args.medium_delivers == "linked" else None)

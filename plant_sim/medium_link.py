@@ -19,14 +19,15 @@ No schedule is inferred anywhere, and the only wall-clock waits are these bounde
 data that is announced.
 
 The hooks in plant_sim.server are :meth:`take_answer` (in the answer's fast path),
-:meth:`state_prefix` (in front of each state), :meth:`settle` and :meth:`deliver`.
+:meth:`state_prefix` (in front of each state), :meth:`settle` (which also steps the world,
+while the packets travel) and :meth:`deliver`.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Protocol
 
 from comms import hil
@@ -112,14 +113,23 @@ class MediumLink:
             return b""
         return hil.count_frame(port.framer, hil.RX_COUNT, t_us, count)
 
-    def settle(self, t_us: int, ports: list[_Port], wait: bool = True) -> None:
+    def settle(self, t_us: int, ports: list[_Port], advance: Callable[[], None],
+               wait: bool = True) -> None:
         """Take every packet handed over at step t_us (waiting, in lockstep, for the announced
         ones of the live vehicles), in the order of the senders' ids (each sender's in its
-        own order): the medium's draws and records do not depend on which came first."""
+        own order): the medium's draws and records do not depend on which came first.
+
+        ``advance`` steps the world past t_us. It runs here, once the true positions of t_us
+        are taken, before the wait: the integration overlaps the announced packets' last hop
+        instead of following it (bench/README.md, "the world steps while the packets travel").
+        """
         self._steps += 1
         if wait and not self._owed(ports, []) and self._steps % _SWEEP_EVERY:
+            advance()
             return  # nothing announced is missing: no packet can be in (but strays, swept)
         got = self.transport.drain()
+        positions = self.positions()  # of t_us: the senders' true positions when they sent
+        advance()
         if wait:
             owed = self._owed(ports, got)
             deadline = time.monotonic() + self.wait
@@ -135,10 +145,8 @@ class MediumLink:
                 got += self.transport.drain()
                 owed = self._owed(ports, got)
         t = t_us * 1e-6
-        if got:
-            positions = self.positions()
-            for sender, data in sorted(got, key=_sender):
-                self.relay.take(sender, data, t, positions)
+        for sender, data in sorted(got, key=_sender):
+            self.relay.take(sender, data, t, positions)
         if wait:
             for i in self._owed(ports, []):  # given up on: not waited for again
                 self._base[i] += self.relay.taken[i] - self.announced[i]

@@ -349,6 +349,18 @@ class PlantServer:
         if final:
             self.log.info("safety %s", json.dumps(self.separation.summary()))
 
+    def _settle_and_advance(self, wait: bool) -> None:
+        """The medium takes this step's packets (waiting for the announced ones if ``wait``)
+        and the world integrates one period: inside the medium's settle, which runs it while
+        the packets travel (plant_sim.medium_link)."""
+        if self.medium is None:
+            self._advance()
+        else:
+            self.medium.settle(self.t_us, self.ports, self._advance, wait=wait)
+
+    def _advance(self) -> None:
+        self.world.advance(self.dt_us * 1e-6)
+
     def _run_lockstep(self) -> None:
         """Advance one period once every live vehicle has answered the current state.
 
@@ -393,9 +405,7 @@ class PlantServer:
                     self._send_state()  # a datagram may have been lost
                     sent = now
             answered_in = time.monotonic() - first
-            if self.medium is not None:
-                self.medium.settle(t_us, ports)
-            self.world.advance(self.dt_us * 1e-6)
+            self._settle_and_advance(wait=True)
             self.step += 1
             self._watch()
             self.cycle_times.append(perf() - t0)
@@ -434,9 +444,7 @@ class PlantServer:
                 self._receive(left)
             self.missed_deadlines += len(missing)
             missing.clear()
-            if self.medium is not None:
-                self.medium.settle(self.t_us, self.ports, wait=False)
-            self.world.advance(self.dt_us * 1e-6)
+            self._settle_and_advance(wait=False)
             self.step += 1
             self._watch()
 

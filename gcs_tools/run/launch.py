@@ -44,6 +44,7 @@ class Launcher:
                 "--truth", str(Path(scenario_file).with_name(TRUTH_FILE))]  # plant_sim.truth
         for j, p in ports.items():
             argv += ["--port", f"{j}={p.plant}", "--zenoh-connect", f"tcp/{LOOPBACK}:{p.zenoh}"]
+        argv.append("--zenoh-mesh")  # with the vehicles' connects below (comms.bus)
         if options.realtime or options.speed is not None:
             argv.append("--realtime")
         if options.speed is not None:
@@ -77,9 +78,11 @@ class Launcher:
         ]  # fmt: skip
         if UNIX_AVAILABLE:  # the plant it starts beside them is on this host (comms.plant_link)
             argv += ["--plant-link", "unix"]
+        # Each pair linked once (the lower id listens), so gossip can be off (comms.bus).
         for i, p in ports.items():
-            if i != sysid:
+            if i < sysid:
                 argv += ["--zenoh-connect", f"tcp/{LOOPBACK}:{p.zenoh}"]
+        argv.append("--zenoh-mesh")
         for name, value in nominal:
             argv += ["--nominal", f"{name}={value!r}"]
         for name, value in params:

@@ -69,21 +69,35 @@ def collect(drain: Callable[[], list], expected: int, timeout: float = 3.0) -> l
     return got + drain()
 
 
-def test_vehicles_reach_each_other_only_through_the_medium():
+@pytest.mark.parametrize("mesh", [False, True], ids=["gossip-chain", "low-latency-mesh"])
+def test_vehicles_reach_each_other_only_through_the_medium(mesh: bool):
+    """Packets go to the medium and records to their receiver only, whether gossip completes a
+    chain of explicit links or the links given are the full mesh (what mission.py launches:
+    each vehicle connects to the lower ids, the medium to all; gossip off, low-latency
+    transport), and the vehicles' handshakes (liveliness, linkage rows) reach each other."""
     ports = [free_port() for _ in range(4)]
     ids = [1, 2, 3]
-    # a chain of explicit connections, 3 -> 2 -> 1 and the medium -> 3: gossip completes it
+    if mesh:
+        connects = {j: [endpoint(ports[i]) for i in range(k)] for k, j in enumerate(ids)}
+        medium_connect = [endpoint(p) for p in ports[:3]]
+    else:  # a chain of explicit connections, 3 -> 2 -> 1 and the medium -> 3: gossip completes it
+        connects = {j: [endpoint(ports[k - 1])] if k else [] for k, j in enumerate(ids)}
+        medium_connect = [endpoint(ports[2])]
     vehicles = {
         j: FormationBus("alpha", j, set(ids) - {j}, listen=[endpoint(ports[k])],
-                        connect=[endpoint(ports[k - 1])] if k else [])
+                        connect=connects[j], mesh=mesh)
         for k, j in enumerate(ids)
     }
-    medium = MediumBus("alpha", ids, listen=[endpoint(ports[3])], connect=[endpoint(ports[2])])
+    medium = MediumBus("alpha", ids, listen=[endpoint(ports[3])], connect=medium_connect,
+                       mesh=mesh)
     try:
         for bus in vehicles.values():
             bus.open()
         medium.open()
         assert all(neighbours_alive(bus, 5.0) for bus in vehicles.values())
+        for j, bus in vehicles.items():
+            bus.publish_gamma({i: 1.0 for i in ids if i != j})
+        assert sorted(vehicles[3].query_gamma_rows(2.0)) == ids  # vehicle to vehicle
         relay_until_routed(vehicles, medium)
         for j, bus in vehicles.items():
             bus.publish(encode(1, 1000 * j, float(j)))
@@ -103,6 +117,35 @@ def test_vehicles_reach_each_other_only_through_the_medium():
         for bus in vehicles.values():
             bus.close()
     assert all(bus.closed for bus in vehicles.values())
+
+
+def test_the_mesh_turns_gossip_off_and_the_low_latency_transport_on():
+    def get(config: zenoh.Config, key: str) -> object:
+        return json.loads(config.get_json(key))
+
+    plain, mesh = session_config(), session_config(mesh=True)
+    assert get(plain, "scouting/gossip/enabled") is True
+    assert get(plain, "transport/unicast/lowlatency") is False
+    assert get(mesh, "scouting/gossip/enabled") is False
+    assert get(mesh, "transport/unicast/lowlatency") is True
+    assert get(mesh, "transport/unicast/qos/enabled") is False  # Zenoh requires it off
+
+
+def test_a_mesh_peer_falls_back_to_the_default_transport_with_another():
+    """Both ends negotiate the low-latency transport: a mesh vehicle and a medium started
+    without --zenoh-mesh still exchange packets and records."""
+    port = free_port()
+    vehicle = FormationBus("mix", 1, [], listen=[endpoint(port)], mesh=True)
+    medium = MediumBus("mix", [1], connect=[endpoint(port)])
+    try:
+        vehicle.open()
+        medium.open()
+        relay_until_routed({1: vehicle}, medium)
+        vehicle.publish(encode(5, 0, 2.5))
+        assert [(s, decode(d).seq) for s, d in collect(medium.drain, 1)] == [(1, 5)]
+    finally:
+        medium.close()
+        vehicle.close()
 
 
 def test_drain_keeps_the_order_and_the_newest_maxlen():

@@ -71,7 +71,10 @@ def test_launcher_command_lines() -> None:
     assert "--comms /r/scenario.yaml --fleet fleet-1" in joined
     assert "--zenoh-listen tcp/127.0.0.1:7448" in joined
     connects = [ap[k + 1] for k, a in enumerate(ap) if a == "--zenoh-connect"]
-    assert connects == ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7449"]
+    assert connects == ["tcp/127.0.0.1:7447"]  # the lower ids only: each pair linked once
+    assert "--zenoh-mesh" in ap and "--zenoh-mesh" in plant
+    assert [plant[k + 1] for k, a in enumerate(plant) if a == "--zenoh-connect"] == [
+        "tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448", "tcp/127.0.0.1:7449"]
 
 
 def test_bad_scenario_exits_2_and_starts_nothing(tmp_path: Path) -> None:
