@@ -88,10 +88,10 @@ def _instrument(module: str) -> Callable[[], int]:
             (server.PlantServer, "_send_state", "send the states"),
             (medium_link.MediumLink, "deliver", "the medium's records out (deliver)"),
             (medium_link.MediumLink, "settle", "the medium takes the packets (settle)"),
-            (world.World, "navigation", "  navigation rows"),
+            (world.World, "advance", "  integrate one step (all vehicles), inside settle"),
+            (world.World, "navigation", "navigation rows (in send the states)"),
             (server.PlantServer, "_receive", "wait for and take the answers"),
             (server.PlantServer, "_take", "  take one answer"),
-            (world.World, "advance", "integrate one step (all vehicles)"),
         ):
             _timed(owner, name, label)
     elif module == "gcs":  # this process: the ground station of bench.phases' run
