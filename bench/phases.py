@@ -88,7 +88,7 @@ def _instrument(module: str) -> Callable[[], int]:
             (server.PlantServer, "_send_state", "send the states"),
             (medium_link.MediumLink, "deliver", "the medium's records out (deliver)"),
             (medium_link.MediumLink, "settle", "the medium takes the packets (settle)"),
-            (world.World, "advance", "  integrate one step (all vehicles), inside settle"),
+            (world.World, "advance", "  integrate one step (all vehicles, in settle)"),
             (world.World, "navigation", "navigation rows (in send the states)"),
             (server.PlantServer, "_receive", "wait for and take the answers"),
             (server.PlantServer, "_take", "  take one answer"),

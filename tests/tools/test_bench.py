@@ -148,7 +148,7 @@ def test_phase_timers_report_every_process_kind(capsys):
     calls = {m.group(1): int(m.group(2)) for m in rows}
     assert all(float(m.group(3)) > 0.0 for m in rows)
     assert calls["laws and coordination (on_sensors)"] >= 300  # 3 s at 100 Hz
-    assert calls["integrate one step (all vehicles)"] == 300
+    assert calls["integrate one step (all vehicles, in settle)"] == 300
 
 
 def test_bench_prints_and_writes_the_paper_cases(tmp_path):
