@@ -138,6 +138,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     "mission.py passes to an autopilot that shares the plant's CPU)")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
+    if args.zenoh_router is not None and (args.zenoh_listen or args.zenoh_connect
+                                          or args.zenoh_mesh):
+        ap.error("--zenoh-router (client of that router) excludes --zenoh-listen, "
+                 "--zenoh-connect and --zenoh-mesh")
     if args.spin_us is not None and not (math.isfinite(args.spin_us) and args.spin_us >= 0):
         ap.error(f"--spin-us must be a finite number >= 0, got {args.spin_us:g}")
     try:

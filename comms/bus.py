@@ -164,6 +164,8 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
     if router is not None:
         if listen or connect:
             raise ValueError("a router endpoint excludes listen/connect endpoints")
+        if mesh:
+            raise ValueError("a router endpoint excludes the mesh (a client links only to it)")
         config.insert_json5("mode", json.dumps("client"))
         config.insert_json5("connect/endpoints", json.dumps([router]))
     else:

@@ -93,6 +93,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                      "way: only the records a vehicle would ignore are not sent")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
+    if args.zenoh_router is not None and (args.zenoh_listen or args.zenoh_connect
+                                          or args.zenoh_mesh):
+        ap.error("--zenoh-router (client of that router) excludes --zenoh-listen, "
+                 "--zenoh-connect and --zenoh-mesh")
     overrides = {}
     for item in args.port:
         try:

@@ -270,6 +270,8 @@ def test_client_mode_through_a_router():
     assert json.loads(session_config(router="tcp/h:1").get_json("mode")) == "client"
     with pytest.raises(ValueError, match="router"):
         session_config(connect=["tcp/h:1"], router="tcp/h:2")
+    with pytest.raises(ValueError, match="mesh"):
+        session_config(router="tcp/h:1", mesh=True)
 
 
 CHILD = textwrap.dedent("""
@@ -364,3 +366,16 @@ def test_waits_return_when_the_hop_arrives_and_time_out_when_nothing_comes():
             assert medium.wait(5.0)
             assert [(i, decode(d).xi) for i, d in medium.drain()] == [(1, 7.0)]
             assert bus.drain() == [] and medium.drain() == []
+
+
+@pytest.mark.parametrize("module", ["autopilot", "plant_sim"])
+@pytest.mark.parametrize("extra", [["--zenoh-mesh"], ["--zenoh-connect", "tcp/127.0.0.1:2"]])
+def test_a_router_endpoint_with_peer_flags_is_a_usage_error(module, extra, capsys):
+    import importlib
+
+    parse_args = importlib.import_module(f"{module}.__main__").parse_args
+    base = ["--sysid", "1"] if module == "autopilot" else ["--scenario", "s.yaml"]
+    with pytest.raises(SystemExit) as exit_info:
+        parse_args([*base, "--zenoh-router", "tcp/127.0.0.1:1", *extra])
+    assert exit_info.value.code == 2
+    assert "--zenoh-router (client of that router) excludes" in capsys.readouterr().err
