@@ -6,15 +6,19 @@ counts of comms.hil), and records that never come cost one bounded wait.
 End to end: two runs of one scenario, one at full speed and pinned, one paced (--max-speed 4)
 and unpinned, give identical telemetry.csv (every column but the wall-clock ones), for the paper's
 perfect link (the full-speed run is the suite's shared paper run, tests/conftest.py) and for a
-bursty lossy link with range-dependent latency.
+bursty lossy link with range-dependent latency; and so does a paced paper run in which one
+autopilot stalls long enough for the plant to send its state again to every vehicle.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import math
+import os
 import random
+import signal
 import time
 from pathlib import Path
 
@@ -26,7 +30,8 @@ from comms.config import parse_comms
 from comms.medium import Medium
 from comms.memory_network import MemoryNetwork
 from comms.modem import Modem
-from tests.helpers.e2e import SCENARIOS, run_mission
+from tests.helpers.e2e import SCENARIOS, autopilot_pid, finish_mission, run_mission, start_mission
+from tests.helpers.faults import wait_for
 from tests.helpers.medium import FleetOnMedium
 
 DT = 0.01
@@ -273,3 +278,36 @@ def test_ins_with_usbl_fixes_paced_gives_the_same_telemetry(tmp_path):
     _assert_same_telemetry(fast, paced, lossy=True)
     rows = _without_wall_columns(fast / "telemetry.csv", PACED_DURATION - 0.5)
     assert any(abs(float(r["nav_err_e_m"])) > 1e-3 for r in rows)  # not the ideal solution
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(400)
+@pytest.mark.xdist_group("paper_run")
+def test_a_stall_that_makes_the_plant_resend_gives_the_same_telemetry(tmp_path, paper_run):
+    """Autopilot 2 stopped (SIGSTOP) for 0.6 s mid-run: longer than the plant's resend period
+    (plant_sim.server.LOCKSTEP_RESEND, 0.2 s), shorter than DEAD_AFTER, so the plant sends the
+    state of that step again to every vehicle, also to those that answered, and the run goes
+    on in lockstep. The telemetry is still the shared full-speed run's."""
+    from plant_sim.server import DEAD_AFTER, LOCKSTEP_RESEND
+
+    stall = 3 * LOCKSTEP_RESEND
+    assert stall < DEAD_AFTER
+    proc, out = start_mission(tmp_path / "stalled", SCENARIOS / "paper-fig3.4.yaml", PACED)
+    try:
+        plant_log = out / "plant.log"
+        assert wait_for(lambda: plant_log.exists() and "clock started" in plant_log.read_text(),
+                        120.0), "the clock never started"
+        time.sleep(1.0)  # a few simulated seconds in (paced at 4 x real time)
+        pid = autopilot_pid(proc, 2, "paper-fig3.4")
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(stall)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+    except BaseException:
+        proc.kill()
+        raise
+    stalled, *_ = finish_mission(proc, out)
+    stats = json.loads(plant_log.read_text().split(" stats ", 1)[1].splitlines()[0])
+    assert stats["wall_s"] > PACED_DURATION / 4 + 0.5 * stall  # the stall did hold the clock
+    _assert_same_telemetry(paper_run.out, stalled, lossy=False)
