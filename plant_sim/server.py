@@ -140,7 +140,7 @@ class PlantServer:
         if self.world.nav_sensors is not None:  # navigation: ins (plant_sim.nav_sensors)
             self._send_measurements(t_us, medium)
         else:
-            for p, row in zip(self.ports, self.world.navigation(), strict=True):
+            for p, row in zip(self.ports, self.world.navigation(t_us), strict=True):
                 if p.addr is not None:
                     prefix = medium.state_prefix(p, t_us) if medium is not None else b""
                     try:

@@ -72,6 +72,8 @@ class World:
         self.ocean = OceanCurrent(sc.ocean_current, sc.ocean_gauss_markov)
         self.current = self.ocean.ned  # NED m/s, held over each step (plant_sim.ocean)
         self.noise = SensorNoise(enabled=sc.sensors.noise, seed=sc.sensors.seed)
+        self._noise_t_us: int | None = None  # the instant of _noise_draw
+        self._noise_draw: tuple[np.ndarray, ...] = ()
         # navigation: ins: the sensors' measurements instead of the ideal solution
         self.nav_sensors = NavSensors(sc) if sc.navigation == "ins" else None
 
@@ -111,11 +113,14 @@ class World:
         if self.ocean.varying:
             self.current = self.ocean.step(dt)
 
-    def navigation(self) -> list[list[float]]:
+    def navigation(self, t_us: int | None = None) -> list[list[float]]:
         """Every vehicle's ideal navigation solution now, as rows of plain floats in
-        comms.hil.SensorSample.from_row's order (noise added if enabled)."""
+        comms.hil.SensorSample.from_row's order (noise added if enabled: drawn once per
+        instant ``t_us``, so a state sent again, as while the clock is held at t = 0 or on a
+        resend, carries the same noise, and the noise stream does not depend on how often
+        that happened: a wall-clock matter)."""
         if self.noise.enabled:
-            return self._noisy_navigation()
+            return self._noisy_navigation(t_us)
         return dyn.navigation_rows(self.states, self.cmd, self.params, self.current).tolist()
 
     def nav_samples(self, t_us: int) -> list[NavSample]:
@@ -126,14 +131,17 @@ class World:
 
     def sensor_samples(self, t_us: int) -> list[SensorSample]:
         """Every vehicle's navigation solution at ``t_us`` as sensor samples."""
-        return [SensorSample.from_row(t_us, r) for r in self.navigation()]
+        return [SensorSample.from_row(t_us, r) for r in self.navigation(t_us)]
 
-    def _noisy_navigation(self) -> list[list[float]]:
+    def _noisy_navigation(self, t_us: int | None) -> list[list[float]]:
         # The noise stream depends on the shapes of SensorNoise.apply's calls: keep them (N, 3).
         st = self.states
-        acc = dyn.specific_force(st, self.cmd, self.params, self.current)
-        pos, vel, att, rates, acc = self.noise.apply(
-            st[:, dyn.IX:dyn.IZ + 1], st[:, dyn.IU:dyn.IW + 1], st[:, dyn.IPHI:dyn.IPSI + 1],
-            st[:, dyn.IP:dyn.IR + 1], acc)
+        clean = (st[:, dyn.IX:dyn.IZ + 1], st[:, dyn.IU:dyn.IW + 1],
+                 st[:, dyn.IPHI:dyn.IPSI + 1], st[:, dyn.IP:dyn.IR + 1],
+                 dyn.specific_force(st, self.cmd, self.params, self.current))
+        if t_us is None or t_us != self._noise_t_us:
+            self._noise_t_us = t_us
+            self._noise_draw = self.noise.apply(*(np.zeros_like(c) for c in clean))
+        pos, vel, att, rates, acc = (c + e for c, e in zip(clean, self._noise_draw, strict=True))
         quat = np.column_stack(euler_to_quaternion(att[:, 0], att[:, 1], att[:, 2]))
         return np.hstack((pos, quat, vel, rates, acc)).tolist()

@@ -6,8 +6,9 @@ counts of comms.hil), and records that never come cost one bounded wait.
 End to end: two runs of one scenario, one at full speed and pinned, one paced (--max-speed 4)
 and unpinned, give identical telemetry.csv (every column but the wall-clock ones), for the paper's
 perfect link (the full-speed run is the suite's shared paper run, tests/conftest.py) and for a
-bursty lossy link with range-dependent latency; and so does a paced paper run in which one
-autopilot stalls long enough for the plant to send its state again to every vehicle.
+bursty lossy link with range-dependent latency and for the plant's sensor noise; and so does a
+paced paper run in which one autopilot stalls long enough for the plant to send its state
+again to every vehicle.
 """
 
 from __future__ import annotations
@@ -278,6 +279,20 @@ def test_ins_with_usbl_fixes_paced_gives_the_same_telemetry(tmp_path):
     _assert_same_telemetry(fast, paced, lossy=True)
     rows = _without_wall_columns(fast / "telemetry.csv", PACED_DURATION - 0.5)
     assert any(abs(float(r["nav_err_e_m"])) > 1e-3 for r in rows)  # not the ideal solution
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(400)
+def test_sensor_noise_paced_gives_the_same_telemetry(tmp_path):
+    """The paper's scenario with the plant's sensor noise on: the noise of an instant is drawn
+    once (plant_sim.world), however often the held t = 0 state is sent while the vehicles arm,
+    so the full-speed and the paced run see the same noise."""
+    scenario = _scenario(tmp_path, {"period": 0.1, "latency": 0.0},
+                         sensors={"noise": True, "seed": 4})
+    fast, *_ = run_mission(tmp_path / "fast", scenario,
+                           extra=["--duration", f"{PACED_DURATION:g}"])
+    paced, *_ = run_mission(tmp_path / "paced", scenario, extra=PACED)
+    _assert_same_telemetry(fast, paced, lossy=False)
 
 
 @pytest.mark.e2e

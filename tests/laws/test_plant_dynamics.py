@@ -404,3 +404,27 @@ def test_sensor_noise_is_off_by_default_and_reproducible_when_on() -> None:
     for sample, std in zip(first, stds, strict=True):
         assert np.std(sample) == pytest.approx(std, rel=0.05)
         assert abs(np.mean(sample)) < 4.0 * std / math.sqrt(sample.size)
+
+
+def test_the_noise_is_drawn_once_per_instant_however_often_a_state_is_sent() -> None:
+    """The plant sends the held t = 0 state as often as the arming takes (wall time) and
+    sends a state again when an answer is late: the noisy navigation of an instant is the same
+    every time, and what comes after does not depend on how often it was sent."""
+    def world() -> World:
+        return World(parse_scenario({"path": [[0, 0, 10], [100, 0, 10]], "speed": 1.5,
+                                     "vehicles": [{"id": 1}, {"id": 2, "offset": [0, 10, 0]}],
+                                     "sensors": {"noise": True, "seed": 5}}))
+
+    held_long, held_short = world(), world()
+    first = held_long.navigation(0)
+    for _ in range(5):  # the held clock, resends
+        assert held_long.navigation(0) == first
+    assert held_short.navigation(0) == first
+    for w in (held_long, held_short):
+        w.set_command(0, 0.1, -0.2, 0.8)
+        w.advance(0.01)
+    after = held_long.navigation(10_000)
+    assert after == held_short.navigation(10_000)
+    ideal = dyn.navigation_rows(held_long.states, held_long.cmd, held_long.params,
+                                held_long.current).tolist()
+    assert after != ideal and after[0][0] == pytest.approx(ideal[0][0], abs=1.0)  # noisy
