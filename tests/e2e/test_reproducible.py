@@ -242,6 +242,13 @@ def _assert_same_telemetry(fast: Path, paced: Path, lossy: bool) -> None:
 PACED = ["--duration", f"{PACED_DURATION:g}", "--max-speed", "4", "--no-pin"]
 
 
+def _fast_and_paced(tmp: Path, scenario: Path) -> tuple[Path, Path]:
+    """The run folders of a 20 s run at full speed and pinned and of one paced (PACED)."""
+    fast, *_ = run_mission(tmp / "fast", scenario, extra=["--duration", f"{PACED_DURATION:g}"])
+    paced, *_ = run_mission(tmp / "paced", scenario, extra=PACED)
+    return fast, paced
+
+
 @pytest.mark.e2e
 @pytest.mark.timeout(400)
 @pytest.mark.xdist_group("paper_run")
@@ -258,9 +265,7 @@ def test_bursty_link_paced_gives_the_same_telemetry(tmp_path):
     """The paper's scenario over a bursty lossy link with range-dependent latency: a 20 s
     run at full speed and pinned, and one paced at 4 x real time, unpinned."""
     scenario = _scenario(tmp_path, BURSTY)
-    fast, *_ = run_mission(tmp_path / "fast", scenario,
-                           extra=["--duration", f"{PACED_DURATION:g}"])
-    paced, *_ = run_mission(tmp_path / "paced", scenario, extra=PACED)
+    fast, paced = _fast_and_paced(tmp_path, scenario)
     _assert_same_telemetry(fast, paced, lossy=True)
 
 
@@ -273,9 +278,7 @@ def test_ins_with_usbl_fixes_paced_gives_the_same_telemetry(tmp_path):
     scenario = _scenario(tmp_path, BURSTY, navigation="ins", seabed={"depth": 90.0},
                          sensors={"preset": "low-cost", "seed": 4,
                                   "usbl": {"station": [0.0, 300.0, 2.0], "period": 5.0}})
-    fast, *_ = run_mission(tmp_path / "fast", scenario,
-                           extra=["--duration", f"{PACED_DURATION:g}"])
-    paced, *_ = run_mission(tmp_path / "paced", scenario, extra=PACED)
+    fast, paced = _fast_and_paced(tmp_path, scenario)
     _assert_same_telemetry(fast, paced, lossy=True)
     rows = _without_wall_columns(fast / "telemetry.csv", PACED_DURATION - 0.5)
     assert any(abs(float(r["nav_err_e_m"])) > 1e-3 for r in rows)  # not the ideal solution
@@ -289,9 +292,7 @@ def test_sensor_noise_paced_gives_the_same_telemetry(tmp_path):
     so the full-speed and the paced run see the same noise."""
     scenario = _scenario(tmp_path, {"period": 0.1, "latency": 0.0},
                          sensors={"noise": True, "seed": 4})
-    fast, *_ = run_mission(tmp_path / "fast", scenario,
-                           extra=["--duration", f"{PACED_DURATION:g}"])
-    paced, *_ = run_mission(tmp_path / "paced", scenario, extra=PACED)
+    fast, paced = _fast_and_paced(tmp_path, scenario)
     _assert_same_telemetry(fast, paced, lossy=False)
 
 
