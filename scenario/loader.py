@@ -404,6 +404,12 @@ class _StrictLoader(yaml.SafeLoader):
     """SafeLoader that refuses a key given twice (PyYAML silently keeps the last)."""
 
 
+class _FastStrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """:class:`_StrictLoader` on libyaml's parser (when PyYAML has it): a scenario in a tenth
+    of the CPU (every process of a run reads it; the autopilot its fleet files too). A file it
+    refuses is parsed again by :class:`_StrictLoader`, whose messages the errors quote."""
+
+
 def _construct_mapping(loader: _StrictLoader, node: yaml.MappingNode) -> dict[Any, Any]:
     loader.flatten_mapping(node)
     result: dict[Any, Any] = {}
@@ -415,7 +421,8 @@ def _construct_mapping(loader: _StrictLoader, node: yaml.MappingNode) -> dict[An
     return result
 
 
-_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+for _loader in (_StrictLoader, _FastStrictLoader):
+    _loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
 def _read(path: Path) -> Any:
@@ -428,12 +435,21 @@ def _read(path: Path) -> Any:
         raise ConfigError(str(path), f"not a text (UTF-8) file: byte {e.start} cannot be "
                           "decoded (a binary file?)") from None
     try:
-        data = yaml.load(text, Loader=_StrictLoader)  # a SafeLoader: no arbitrary objects
+        data = _load_strict(text)
     except yaml.YAMLError as e:
         raise ConfigError(str(path), f"not valid YAML: {e}") from None
     if data is None:
         raise ConfigError(str(path), "empty file (expected a mapping with path, speed, vehicles)")
     return data
+
+
+def _load_strict(text: str) -> Any:
+    """The YAML data of ``text`` (safe: no arbitrary objects; a key given twice is a
+    ConfigError); yaml.YAMLError with the pure-Python parser's message if it is not YAML."""
+    try:
+        return yaml.load(text, Loader=_FastStrictLoader)
+    except yaml.YAMLError:
+        return yaml.load(text, Loader=_StrictLoader)  # raises again, in the familiar words
 
 
 def read_data(path: str | Path) -> Any:

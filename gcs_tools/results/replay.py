@@ -18,8 +18,11 @@ from __future__ import annotations
 import argparse
 import base64
 import gzip
+import hashlib
 import html
+import importlib.util
 import json
+import os
 import sys
 from collections.abc import Sequence
 from functools import lru_cache
@@ -81,13 +84,49 @@ table {{ border-collapse: collapse; }} td, th {{ padding: 1px 8px; text-align: r
 """
 
 
-@lru_cache(maxsize=1)
-def plotly_bundle() -> str:
-    """plotly.js of the pinned ``plotly`` package, gzip-compressed and base64-encoded."""
-    from plotly.offline import get_plotlyjs
+BUNDLE_CACHE = Path(__file__).with_name("__pycache__")
+"""Where :func:`plotly_bundle` keeps the packed bundle between runs (beside the compiled
+modules, as the plant keeps its numba kernels), one file per plotly.js content."""
 
-    packed = gzip.compress(get_plotlyjs().encode("utf-8"), compresslevel=6, mtime=0)
-    return base64.b64encode(packed).decode("ascii")
+
+def _plotly_js() -> bytes:
+    """The plotly.js file of the ``plotly`` package, read without importing the package (its
+    import is a tenth of a second of the report)."""
+    spec = importlib.util.find_spec("plotly")
+    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
+        path = Path(folder) / "package_data" / "plotly.min.js"
+        if path.is_file():
+            return path.read_bytes()
+    from plotly.offline import get_plotlyjs  # another layout: plotly's own accessor
+
+    return get_plotlyjs().encode("utf-8")
+
+
+@lru_cache(maxsize=1)
+def plotly_bundle(cache: Path | None = BUNDLE_CACHE) -> str:
+    """plotly.js of the pinned ``plotly`` package, gzip-compressed and base64-encoded.
+
+    Packing it took a fifth of a second of CPU in every report (bench/README.md, "fifth
+    session"), for the same bytes every time: it is kept in ``cache`` (None: not kept), under
+    the hash of the bundle, and written atomically (parallel sweep runs may race for it). A
+    cache that cannot be read or written is only slower."""
+    js = _plotly_js()
+    name = f"plotly-{hashlib.sha256(js).hexdigest()[:20]}.gz.b64"
+    if cache is not None:
+        try:
+            return (cache / name).read_text(encoding="ascii")
+        except OSError:
+            pass
+    packed = base64.b64encode(gzip.compress(js, compresslevel=6, mtime=0)).decode("ascii")
+    if cache is not None:
+        try:
+            cache.mkdir(exist_ok=True)
+            tmp = cache / f"{name}.{os.getpid()}.tmp"
+            tmp.write_text(packed, encoding="ascii")
+            os.replace(tmp, cache / name)
+        except OSError:
+            pass
+    return packed
 
 
 def _json_in_html(data: Any) -> str:

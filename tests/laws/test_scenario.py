@@ -319,3 +319,26 @@ def test_waypoint_text_round_trip() -> None:
     assert np.allclose(to_ned(items, origin), points, atol=2e-3)  # 1e-8 deg is about 1 mm
     local = parse_wpl(format_wpl(from_ned(points, origin, frame=1)))
     assert to_ned(local, origin) == points
+
+
+def test_libyaml_and_the_python_parser_read_every_scenario_alike() -> None:
+    """scenario.loader parses with libyaml where PyYAML has it (a tenth of the CPU) and falls
+    back to the pure-Python parser for the words of an error: both must give the same data,
+    refuse a key given twice on the same line, and a broken file must read as before."""
+    from scenario import loader
+
+    files = sorted((REPO / "scenarios").glob("*.yaml"))
+    assert len(files) >= 10
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        fast = yaml.load(text, Loader=loader._FastStrictLoader)
+        assert fast == yaml.load(text, Loader=loader._StrictLoader), path.name
+    for strict in (loader._FastStrictLoader, loader._StrictLoader):
+        with pytest.raises(ConfigError, match=r"given twice \(line 3\)"):
+            yaml.load("speed: 1\nvehicles: []\nspeed: 2\n", Loader=strict)
+    broken = "speed: 1\n  vehicles: [\n"
+    with pytest.raises(yaml.YAMLError) as python_words:
+        yaml.load(broken, Loader=loader._StrictLoader)
+    with pytest.raises(yaml.YAMLError) as ours:
+        loader._load_strict(broken)
+    assert str(ours.value) == str(python_words.value)

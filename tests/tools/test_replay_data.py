@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as M
 from gcs_tools.results.analysis import RunLog, Track
 from gcs_tools.results.export import gpx, quaternion
 from gcs_tools.results.live import LiveFeed, LiveServer
-from gcs_tools.results.replay import page, write_index
+from gcs_tools.results.replay import page, plotly_bundle, write_index
 from gcs_tools.results.replay_data import (
     decimation,
     link_rates,
@@ -173,6 +173,25 @@ def test_page_is_one_offline_file_with_its_data(tmp_path: Path):
         {"status": "completed", "formation": {"final_error_m": 0.0123}}))
     index = write_index(tmp_path).read_text()
     assert 'href="a/b/replay.html"' in index and "0.0123" in index and "1 runs" in index
+
+
+def test_the_kept_plotly_bundle_is_the_packed_plotly_js(tmp_path: Path):
+    """The report keeps the packed bundle between runs: what it reads back is what it packs,
+    the bytes of the plotly package's own plotly.js, and an unusable cache only costs time."""
+    import base64
+    import gzip
+
+    from plotly.offline import get_plotlyjs
+
+    fresh = plotly_bundle.__wrapped__(None)
+    assert gzip.decompress(base64.b64decode(fresh)).decode("utf-8") == get_plotlyjs()
+    assert plotly_bundle.__wrapped__(tmp_path) == fresh  # packed, then kept
+    (kept,) = tmp_path.iterdir()
+    assert kept.read_text(encoding="ascii") == fresh
+    assert plotly_bundle.__wrapped__(tmp_path) == fresh  # read back
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a folder")
+    assert plotly_bundle.__wrapped__(blocked) == fresh
 
 
 def test_gpx_tracks_convert_back_to_the_positions():
