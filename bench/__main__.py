@@ -16,7 +16,8 @@ maximum):
 * ``transport-udp`` (not in the default set): ``transport`` over the plant's UDP ports instead of
   the local Unix link gcs_tools launches autopilots with (comms.plant_link).
 * ``cost``: the CPU of a paper run, every process summed, as ``fixed_cpu_s`` (start-up, upload,
-  arming, report) and ``cpu_per_vehicle_step_ms``: the line through a 5 s and a 60 s run.
+  arming, report) and ``cpu_per_vehicle_step_ms``: the line through a 5 s and a 60 s run; the
+  same per process kind in ``fixed_cpu_s_by_kind`` and ``cpu_per_vehicle_step_ms_by_kind``.
 * ``sweep``: ``python -m gcs_tools.sweep`` of the paper over 3 seeds, ``--jobs`` as the sweep
   picks it: ``runs_per_hour``.
 * ``scale``: a generated formation (bench.scenarios: rows of five, ring of links) of N = 3, 10,
@@ -331,12 +332,21 @@ def cost_run(scenario: Path, work: Path, root: Path, short: float, long: float
         if "error" in res:
             return res
         figures.append(res)
-    cpu = [sum(v for v in r["cpu_s"].values() if v is not None) for r in figures]
     steps = [r["vehicle_steps_per_s"] * r["wall_s"] for r in figures]  # N x control steps
-    per_step = (cpu[1] - cpu[0]) / (steps[1] - steps[0])
+
+    def line(short: float, long: float) -> tuple[float, float]:  # (fixed CPU-s, CPU-s a step)
+        per_step = (long - short) / (steps[1] - steps[0])
+        return short - per_step * steps[0], per_step
+
+    cpu = [sum(v for v in r["cpu_s"].values() if v is not None) for r in figures]
+    fixed, per_step = line(cpu[0], cpu[1])
+    kinds = {k: line(v, figures[1]["cpu_s"].get(k) or 0.0)
+             for k, v in figures[0]["cpu_s"].items() if v is not None}
     return {"wall_s": figures[1]["wall_s"], "cpu_s_short": cpu[0], "cpu_s_long": cpu[1],
-            "fixed_cpu_s": cpu[0] - per_step * steps[0],
-            "cpu_per_vehicle_step_ms": per_step * 1e3}
+            "fixed_cpu_s": fixed, "cpu_per_vehicle_step_ms": per_step * 1e3,
+            # the same line per process kind: where the fixed and the per-step CPU go
+            "fixed_cpu_s_by_kind": {k: f for k, (f, _) in kinds.items()},
+            "cpu_per_vehicle_step_ms_by_kind": {k: p * 1e3 for k, (_, p) in kinds.items()}}
 
 
 def sweep_run(scenario: Path, work: Path, root: Path = ROOT, seeds: int = SWEEP_SEEDS,

@@ -221,6 +221,11 @@ def test_bench_against_a_baseline_tree_and_the_cost_of_a_run(tmp_path):
         assert cost["cpu_s_long"] > cost["cpu_s_short"] > 0.0
         assert 0.0 < cost["fixed_cpu_s"] < cost["cpu_s_short"]
         assert 0.0 < cost["cpu_per_vehicle_step_ms"] < 10.0
+        by_kind = cost["fixed_cpu_s_by_kind"]
+        assert set(by_kind) == {"plant", "autopilot", "gcs"}
+        assert sum(by_kind.values()) == pytest.approx(cost["fixed_cpu_s"], abs=0.01)
+        assert sum(cost["cpu_per_vehicle_step_ms_by_kind"].values()) == pytest.approx(
+            cost["cpu_per_vehicle_step_ms"], abs=0.005)
         assert side["transport"]["failed"] == 0 and side["transport"]["wall_s"] > 0.0
     versus = printed["versus_baseline"]
     for key in ("cost", "transport"):
