@@ -25,11 +25,11 @@ import signal
 import socket
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from autopilot.failsafe import GCS_MIN_WALL, GCS_TIMEOUT, PLANT_TIMEOUT
 from autopilot.formation import LINK_WAIT, Formation, load_link_config
 from autopilot.gcs_link import GcsLink
-from autopilot.ins import Ins, ins_for
 from autopilot.mission_store import MissionServer
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
@@ -41,6 +41,10 @@ from comms.plant_link import AutopilotEndpoint
 from comms.ports import gcs_port, plant_port
 from laws.nominal_model import NominalModel
 from scenario.defaults import MAX_VEHICLES
+from scenario.loader import navigation_of
+
+if TYPE_CHECKING:
+    from autopilot.ins import Ins
 
 if __name__ == "__main__":
     gc.freeze()
@@ -160,7 +164,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error(f"--plant-timeout must be > 0, got {args.plant_timeout}")
     try:  # a bad file is one clear message before anything is started
         load_link_config(args.comms, args.sysid)
-        args.ins = ins_for(args.comms)  # navigation: ins (None: the plant's ideal solution)
+        args.ins = _navigation(args.comms)  # navigation: ins (None: the plant's ideal solution)
     except ConfigError as e:
         ap.error(f"--comms {e.in_file(args.comms)}")
     if not 1 <= args.sysid <= MAX_VEHICLES:
@@ -296,6 +300,17 @@ def run(args: argparse.Namespace) -> int:
     endpoint.close()
     gcs_sock.close()
     return 0
+
+
+def _navigation(scenario_file: str | None) -> Ins | None:
+    """``navigation: ins``: the vehicle's own filter (autopilot.ins, imported only then: it
+    and its MAVLink dialect are a tenth of the autopilot's start-up); None: the plant's ideal
+    solution."""
+    if scenario_file is None or navigation_of(scenario_file)[0] != "ins":
+        return None
+    from autopilot.ins import ins_for
+
+    return ins_for(scenario_file)
 
 
 def _lower_priority(nice: int, log: logging.Logger) -> None:

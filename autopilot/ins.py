@@ -29,11 +29,10 @@ from comms.hil import SensorSample
 from comms.payload import Record
 from geometry.geodesy import Origin
 from geometry.rotations import quat_to_rotation
-from scenario.loader import read_data
+from scenario.loader import navigation_of
 from scenario.sensors import (
     Sensors,
     check_navigation,
-    parse_navigation,
     parse_seabed,
     parse_sensors,
 )
@@ -235,8 +234,8 @@ def ins_for(scenario_file: str | None) -> Ins | None:
     else None (the plant's ideal solution). The file was checked by its loader already."""
     if scenario_file is None:
         return None
-    top = read_data(scenario_file)
-    if not isinstance(top, dict) or parse_navigation(top) != "ins":
+    navigation, top = navigation_of(scenario_file)
+    if navigation != "ins":
         return None
     sensors = parse_sensors(top)
     check_navigation("ins", sensors, parse_seabed(top), -math.inf)

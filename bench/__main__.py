@@ -48,6 +48,9 @@ reports its own timing in a ``stats {json}`` line of plant.log.
 case with that tree's code too, the two trees taking turns run by run, under the same harness:
 ``baseline`` holds its figures, ``versus_baseline`` each figure before, after and after/before.
 
+Both trees are byte-compiled first (:func:`byte_compile`): a tree without .pyc files would pay
+compiling its sources in every process it starts, which is not the code's cost.
+
 A benchmark, not a test: a run that fails is reported with its error and the rest goes on;
 the exit status is 0.
 """
@@ -468,8 +471,27 @@ def _case_runs(case: str, args: argparse.Namespace, folder: Path
     return []
 
 
+PACKAGES = ("geometry", "laws", "comms", "scenario", "plant_sim", "autopilot", "gcs_tools",
+            "bench")
+
+
+def byte_compile(tree: Path) -> bool:
+    """Byte-compile a code tree's packages before it is measured: with PYTHONDONTWRITEBYTECODE
+    set (as on many CI images and this project's machine) every process of a run would compile
+    the sources it imports again, a tenth of a second of CPU per autopilot, and a baseline tree
+    fresh from ``git worktree add`` has no .pyc at all. True if compileall succeeded."""
+    folders = [str(tree / p) for p in PACKAGES if (tree / p).is_dir()]
+    done = subprocess.run([sys.executable, "-m", "compileall", "-q", *folders], cwd=tree,
+                          capture_output=True, timeout=300)
+    return done.returncode == 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    for tree in (ROOT, args.baseline):
+        if tree is not None and not byte_compile(tree):
+            print(f"bench: could not byte-compile {tree}: its start-up CPU includes compiling",
+                  file=sys.stderr)
     result: dict[str, Any] = {"machine": machine(), "repeat": args.repeat, "cases": {}}
     base: dict[str, Any] = {}
     if args.baseline is not None:

@@ -464,6 +464,15 @@ def load_scenario(path: str | Path) -> Scenario:
     return parse_scenario(_read(path), str(path))
 
 
+def navigation_of(path: str | Path) -> tuple[str, dict[str, Any]]:
+    """(``navigation``, the file's data) of a scenario file: "ideal" (also for a file that is
+    not a mapping: its loader says why) or "ins" (ConfigError if the key is bad)."""
+    top = _read(Path(path))
+    if not isinstance(top, dict):
+        return "ideal", {}
+    return parse_navigation(top), top
+
+
 def load_fleet(path: str | Path) -> tuple[LinkConfig, tuple[int, ...]]:
     """The ``comms`` section and the vehicle ids of a scenario file, checked as
     :func:`parse_scenario` checks them; the other sections are not required (a file with

@@ -234,6 +234,22 @@ def test_bench_against_a_baseline_tree_and_the_cost_of_a_run(tmp_path):
     assert versus["cost"]["fixed_cpu_s"][0] == printed["baseline"]["cases"]["cost"]["fixed_cpu_s"]
 
 
+def test_the_trees_measured_are_byte_compiled_first(tmp_path, monkeypatch):
+    """A baseline worktree has no .pyc files, and with PYTHONDONTWRITEBYTECODE set nothing
+    writes them: bench compiles both trees' packages itself before it measures them."""
+    from bench.__main__ import byte_compile
+
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")
+    (tmp_path / "laws").mkdir()
+    (tmp_path / "laws" / "law.py").write_text("X = 1\n")
+    (tmp_path / "notes").mkdir()  # not a package of the project: left alone
+    (tmp_path / "notes" / "n.py").write_text("Y = 2\n")
+    assert byte_compile(tmp_path)
+    assert [p.name for p in (tmp_path / "laws" / "__pycache__").iterdir()] == [
+        f"law.{sys.implementation.cache_tag}.pyc"]
+    assert not (tmp_path / "notes" / "__pycache__").exists()
+
+
 def test_pingpong_probe_prints_both_transports_on_both_layouts():
     proc = subprocess.run([sys.executable, "-m", "bench.pingpong", "--rounds", "200"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
