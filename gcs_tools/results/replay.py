@@ -106,10 +106,10 @@ def _plotly_js() -> bytes:
 def plotly_bundle(cache: Path | None = BUNDLE_CACHE) -> str:
     """plotly.js of the pinned ``plotly`` package, gzip-compressed and base64-encoded.
 
-    Packing it took a fifth of a second of CPU in every report (bench/README.md, "fifth
-    session"), for the same bytes every time: it is kept in ``cache`` (None: not kept), under
-    the hash of the bundle, and written atomically (parallel sweep runs may race for it). A
-    cache that cannot be read or written is only slower."""
+    Packing it took 0.16 s of CPU in every report (bench/README.md, "fifth session"), for the
+    same bytes every time: it is kept in ``cache`` (None: not kept), named by the hash of
+    plotly.js, and written atomically (parallel sweep runs may race for it). A cache that cannot
+    be read or written is only slower."""
     js = _plotly_js()
     name = f"plotly-{hashlib.sha256(js).hexdigest()[:20]}.gz.b64"
     if cache is not None:
