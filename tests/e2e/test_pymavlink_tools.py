@@ -73,8 +73,10 @@ def test_pymavlink_tools_print_what_the_docs_say(paper_run: PaperRun) -> None:
                                          run.stdout)]
     assert starts and starts[0] == int(SIM_EPOCH + mission)  # the change: simulated time
     # HEARTBEAT is 1 Hz of wall time: the first one in MISSION mode comes while the clock is
-    # still held at t = 0 or a few simulated seconds after the start.
-    assert 0.0 <= mission < 15.0
+    # still held at t = 0 or up to a wall second after the start, which is as many simulated
+    # seconds as the run's real-time factor (about 30 here: 17.7 s was seen in CI). Half a
+    # period more for a busy machine's late loop.
+    assert 0.0 <= mission < 1.5 * paper_run.printed["wall"]["real_time_factor"]
     if mission == 0.0:  # the first mode lasted 0 s: pymavlink's script divides by zero
         assert run.returncode == 1 and "ZeroDivisionError" in run.stderr, run.stderr
     else:  # the last mode's time is an estimate (docs/run-folder.md)
