@@ -57,16 +57,23 @@ def _timed(owner: Any, name: str, label: str) -> None:
 
 def _instrument(module: str) -> Callable[[], int]:
     """Patch the hot functions of ``module`` (autopilot or plant_sim); its ``main``."""
-    from comms import bus, hil, modem
+    from comms import bus, hil, medium, modem
 
     if module == "autopilot":
         import autopilot.__main__ as entry
-        from autopilot import formation, gcs_link, telemetry_sender, vehicle
+        from autopilot import control_step, formation, gcs_link, telemetry_sender, vehicle
+        from autopilot import navigation as navigation_mod
 
         for owner, name, label in (
             (entry, "_serve_plant", "state in -> command out -> rest of the step"),
             (vehicle.Vehicle, "on_sensors", "  laws and coordination (on_sensors)"),
             (formation.Formation, "step", "    coordination (Formation.step)"),
+            (control_step, "cross_track_control", "    laws (cross_track_control)"),
+            (control_step, "allocate", "    allocation"),
+            (control_step, "path_relative", "    path_relative"),
+            (navigation_mod, "nav_from_sensors", "    nav_from_sensors"),
+            (vehicle, "nav_from_sensors", "    nav_from_sensors (vehicle)"),
+            (vehicle, "sample_problem", "    sample_problem"),
             (modem.Modem, "take", "      deliveries handed over (modem.take)"),
             (modem.Modem, "ingest", "      bus into the modem (modem.ingest)"),
             (modem.Modem, "owed", "      records owed (modem.owed)"),
@@ -87,8 +94,13 @@ def _instrument(module: str) -> Callable[[], int]:
         for owner, name, label in (
             (server.PlantServer, "_send_state", "send the states"),
             (medium_link.MediumLink, "deliver", "the medium's records out (deliver)"),
+            (medium.Relay, "step", "  the fates of the step (Relay.step)"),
+            (bus.MediumBus, "send", "  one receiver's records on Zenoh (put)"),
             (medium_link.MediumLink, "settle", "the medium takes the packets (settle)"),
             (world.World, "advance", "  integrate one step (all vehicles, in settle)"),
+            (bus.MediumBus, "drain", "  packets off the Zenoh channel (drain)"),
+            (medium_link.MediumLink, "positions", "  true positions (both hooks)"),
+            (medium.Relay, "take", "  one packet into the medium (Relay.take)"),
             (world.World, "navigation", "navigation rows (in send the states)"),
             (server.PlantServer, "_receive", "wait for and take the answers"),
             (server.PlantServer, "_take", "  take one answer"),
