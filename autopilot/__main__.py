@@ -140,6 +140,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     f"comms/busy_wait.py); default ${busy_wait.SPIN_ENV} or "
                     f"{busy_wait.AUTOPILOT_SPIN * 1e6:g}, 0 = never (what "
                     "mission.py passes to an autopilot that shares the plant's CPU)")
+    ap.add_argument("--no-yield", dest="yield_cpu", action="store_false",
+                    help="do not yield the CPU between the answer to a state and the rest of "
+                    "the step (telemetry, broadcast): what mission.py passes to an autopilot "
+                    "alone beside the plant on its CPU, whose telemetry then runs while the "
+                    "plant waits for the other answers rather than in the plant's next step")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING"])
     args = ap.parse_args(argv)
     if args.zenoh_router is not None and (args.zenoh_listen or args.zenoh_connect
@@ -265,7 +270,8 @@ def run(args: argparse.Namespace) -> int:
         while not stop.requested:
             ready = busy_wait.wait_readable(socks, 0.05, spin if sample_gap < spin else 0.0)
             wall = time.monotonic()
-            if plant in ready and _serve_plant(plant, mav, framer, assembler, vehicle, ins):
+            if plant in ready and _serve_plant(plant, mav, framer, assembler, vehicle, ins,
+                                               args.yield_cpu):
                 plant_seen = True
                 sample_gap = wall - last_sample if last_sample is not None else math.inf
                 last_sample = wall
@@ -328,14 +334,17 @@ def _lower_priority(nice: int, log: logging.Logger) -> None:
 
 
 def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Framer,
-                 assembler: hil.SensorAssembler, vehicle: Vehicle, ins: Ins | None = None) -> bool:
+                 assembler: hil.SensorAssembler, vehicle: Vehicle, ins: Ins | None = None,
+                 yield_cpu: bool = True) -> bool:
     """Answer every sensor sample waiting on the plant socket; True if any arrived.
 
     The actuator command goes out before the neighbour broadcast and the telemetry: the plant
     (and every other vehicle in the lockstep) waits for the former only. After it the process
-    yields its CPU once: a vehicle pinned to the same CPU whose state is waiting (or the plant,
-    woken by the answer) runs before this one's telemetry, which nothing waits for (measured:
-    bench/README.md, "the medium's hops").
+    yields its CPU once (``yield_cpu``): a vehicle pinned to the same CPU whose state is waiting
+    (or the plant, woken by the answer) runs before this one's telemetry, which nothing waits
+    for (measured: bench/README.md, "the medium's hops"). An autopilot alone beside the plant
+    (``--no-yield``) goes on instead: yielded, its telemetry waited until the plant's next
+    serial phase and took the plant's CPU there (bench/README.md, "sixth session").
     """
     got = False
     while True:
@@ -370,7 +379,8 @@ def _serve_plant(plant: socket.socket, mav: hil.mavlink2.MAVLink, framer: hil.Fr
                 plant.send(answer)
             except OSError:
                 pass
-            os.sched_yield()  # the others first (docstring)
+            if yield_cpu:
+                os.sched_yield()  # the others first (docstring)
             vehicle.after_command()
             status = ins.due_status(sample.time_usec) if ins is not None else None
             if status is not None and vehicle.gcs is not None:

@@ -145,6 +145,13 @@ class CpuPinning:
         """The busy-wait budget (s) the plan gives autopilot ``sysid`` (None: unpinned)."""
         return self.placement.spin[sysid] if self.placement is not None else None
 
+    def autopilot_flags(self, sysid: int) -> list[str]:
+        """The command-line flags the plan gives autopilot ``sysid`` (none when unpinned)."""
+        flags = autopilot_spin_flag(self.spin(sysid))
+        if self.placement is not None and sysid in self.placement.no_yield:
+            flags.append("--no-yield")
+        return flags
+
     def pin_plant(self, proc: ManagedProcess) -> None:
         if self.placement is not None:
             self._pin(proc.pid, self.placement.plant, "plant")

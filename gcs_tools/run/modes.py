@@ -13,7 +13,7 @@ from pathlib import Path
 
 from comms.ports import gcs_port
 from gcs_tools.link.client import VehicleLink
-from gcs_tools.run.launch import CpuPinning, Launcher, autopilot_spin_flag
+from gcs_tools.run.launch import CpuPinning, Launcher
 from gcs_tools.run.loss import LossPolicy
 from gcs_tools.run.options import RunOptions
 from gcs_tools.run.ports import LOOPBACK, VehiclePorts, plan_ports
@@ -77,7 +77,7 @@ class Spawn:
                 j, self.scenario_file, self.ports, self.fleet, self.options,
                 self.scenario.nominal,
             )
-            argv += autopilot_spin_flag(self.pinning.spin(j))
+            argv += self.pinning.autopilot_flags(j)
             log.info("start autopilot %d: %s", j, " ".join(argv))
             self.pinning.pin_autopilot(procs.start(f"autopilot-{j}", argv), j)
         self.say(f"started plant and {len(self.scenario.ids)} autopilot(s)")

@@ -21,6 +21,12 @@ blocks after one long cycle (a 10 Hz broadcast or telemetry step) is woken slowl
 Bigger fleets keep the default (``None``: comms.busy_wait.AUTOPILOT_SPIN), which was faster for
 them.
 
+An autopilot alone beside the plant does not yield its CPU after its answer (``autopilot
+--no-yield``): the plant is then waiting for the other CPU's answers, so its telemetry runs
+there, not in the plant's serial phase after the last answer, where a yielded one ran and took
+the plant's CPU (paper mission 1.8 % faster). With several autopilots beside the plant the yield
+lets the next one's state go first, as everywhere else.
+
 Pinning is for a machine that runs one SITL: ``gcs_tools.sweep`` turns it off for parallel
 runs (``mission.py --no-pin``), which the scheduler then spreads over the CPUs. Two runs started
 by hand at once would both put their plant on the first CPU, so a pinned run first claims the
@@ -48,6 +54,7 @@ class Placement:
     autopilots: dict[int, frozenset[int]]
     gcs: frozenset[int]
     spin: dict[int, float | None]  # busy-wait budget (s) by sysid; None: the autopilot's default
+    no_yield: frozenset[int] = frozenset()  # sysids alone beside the plant (autopilot --no-yield)
 
 
 SMALL_FLEET_SPIN = 1e-3
@@ -72,7 +79,9 @@ def plan(cpus: Sequence[int], sysids: Sequence[int]) -> Placement | None:
     small = all(load[c] <= 2 for c in cpus)
     spin = {j: 0.0 if cpu == plant else SMALL_FLEET_SPIN if small else None
             for j, cpu in autopilots.items()}
-    return Placement(plant, autopilots, frozenset(cpus[1:]), spin)
+    beside = [j for j, cpu in autopilots.items() if cpu == plant]
+    no_yield = frozenset(beside) if len(beside) == 1 else frozenset()
+    return Placement(plant, autopilots, frozenset(cpus[1:]), spin, no_yield)
 
 
 def available_cpus() -> list[int]:
