@@ -120,6 +120,8 @@ class Subscription:
 
 Listener = Callable[[mavlink.MAVLink_message], None]
 FrameListener = Callable[[int, int, bytes], None]  # (sysid, msg_id, zero-padded payload)
+# (sysid, datagram, its MAVLink 2 frames from the vehicle as (start, end, msg_id) spans)
+DatagramListener = Callable[[int, bytes, list[tuple[int, int, int]]], None]
 _ALWAYS_DECODED = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_STATUSTEXT})
 MSG_IDS = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}
 
@@ -189,6 +191,7 @@ class MavlinkTransport:
         self._listeners: list[tuple[Listener, frozenset[int] | None]] = []
         self._frame_listeners: list[tuple[FrameListener, frozenset[int]]] = []
         self._frame_ids: frozenset[int] = frozenset()  # what the frame listeners take
+        self._datagram_listeners: list[DatagramListener] = []
         self._taps: list[Listener] = []
         self._heartbeat_seen = threading.Event()
         self._stop = threading.Event()
@@ -240,6 +243,15 @@ class MavlinkTransport:
         self._frame_listeners.append((listener, ids))
         self._frame_ids = self._frame_ids | ids
 
+    def add_datagram_listener(self, listener: DatagramListener) -> None:
+        """Call ``listener(sysid, data, spans)`` (in the receive thread) once per datagram
+        with the vehicle's MAVLink 2 frames in it, ``spans`` their (start, end, msg_id) in
+        ``data`` (payload at start + 10, its length at start + 1, trailing zeros cut). One
+        call a datagram instead of one a frame: for a reader of most of the telemetry, the
+        frame listener's per-frame cost was a thirtieth of the lockstep's wall time
+        (bench/README.md, "sixth session")."""
+        self._datagram_listeners.append(listener)
+
     def add_tap(self, tap: Listener) -> None:
         """Call ``tap(msg)`` (in the receive thread) for every message received, from any
         sender, as the tlog gets it (e.g. to forward it to another ground station)."""
@@ -280,9 +292,14 @@ class MavlinkTransport:
                 continue
             for msg in parse_datagram(self._rx, data):
                 self._dispatch(msg, now)
-                if (msg.get_type() != "BAD_DATA" and msg.get_srcSystem() == self.sysid
-                        and msg.get_msgId() in self._frame_ids):
+                if msg.get_type() == "BAD_DATA" or msg.get_srcSystem() != self.sysid:
+                    continue
+                if msg.get_msgId() in self._frame_ids:
                     self._call_frame_listeners(msg.get_msgId(), mavframe.payload_of(msg))
+                if self._datagram_listeners:
+                    frame = bytes(msg.get_msgbuf())
+                    if frame[:1] == b"\xfd":  # MAVLink 2 (a signed one keeps its header)
+                        self._call_datagram_listeners(frame, [(0, len(frame), msg.get_msgId())])
 
     def _wanted(self) -> frozenset[int] | None:
         """The message ids someone reads as objects now (None: every message)."""
@@ -307,6 +324,21 @@ class MavlinkTransport:
                     self.last_rx = time.monotonic()
             if msg_id in self._frame_ids and data[a + 5] == self.sysid:
                 self._call_frame_listeners(msg_id, mavframe.padded_payload(data, a, b, msg_id))
+        if self._datagram_listeners:
+            sysid = self.sysid
+            own = [s for s in spans if data[s[0] + 5] == sysid]
+            if own:
+                self._call_datagram_listeners(data, own)
+
+    def _call_datagram_listeners(self, data: bytes, spans: list[tuple[int, int, int]]) -> None:
+        for listener in self._datagram_listeners:
+            try:
+                listener(self.sysid, data, spans)
+            except Exception:
+                self.listener_errors += 1
+                if self.listener_errors == 1:
+                    log.exception("vehicle %d: datagram listener %r failed", self.sysid,
+                                  listener)
 
     def _call_frame_listeners(self, msg_id: int, payload: bytes) -> None:
         for listener, ids in self._frame_listeners:

@@ -34,6 +34,7 @@ LINES = 10  # plain lines per run when not on a terminal
 _NVF_ID = mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
 _NVF = struct.Struct("<If10s")  # NAMED_VALUE_FLOAT in wire order: time_boot_ms, value, name
 _TIME = struct.Struct("<I")
+_VALUE = struct.Struct("<f")
 _WATCHED = {b"e_y": "e_y", b"e_z": "e_z", b"xi": "xi"}
 
 
@@ -83,6 +84,38 @@ class LiveState:
                     setattr(v, name, value)
                     if name == "xi":
                         v.xi_history.append((t_ms, value))
+
+    def on_datagram(self, sysid: int, data: bytes, spans: list[tuple[int, int, int]]) -> None:
+        """:meth:`on_frame` of every frame of one datagram of vehicle ``sysid`` (the
+        transport's datagram listener), in one call: the same state, at a thirtieth of the
+        cost of a call per frame (most of the telemetry is NAMED_VALUE_FLOAT)."""
+        v = self.vehicles.get(sysid)
+        if v is None:
+            return
+        newest = -1
+        values: list[tuple[int, str, float]] = []  # (t_ms, watched name, value), in order
+        for a, _b, msg_id in spans:
+            if msg_id not in SIM_TIME_IDS:
+                continue
+            n = data[a + 1]  # payload length, trailing zero bytes cut (MAVLink 2)
+            t_ms = int.from_bytes(data[a + 10:a + 10 + min(n, 4)], "little")
+            if t_ms > newest:
+                newest = t_ms
+            if msg_id == _NVF_ID and n > 8:  # a named one: its value is whole
+                name = _WATCHED.get(data[a + 18:a + 10 + n].rstrip(b"\0"))
+                if name is not None:
+                    values.append((t_ms, name, _VALUE.unpack_from(data, a + 14)[0]))
+        if newest < 0:
+            return
+        with self._lock:
+            t = newest * 1e-3
+            if not t <= v.t:  # also when v.t is still NaN
+                v.t = t
+                v.wall_advanced = self.clock()
+            for t_ms, name, value in values:
+                setattr(v, name, value)
+                if name == "xi":
+                    v.xi_history.append((t_ms, value))
 
     def sim_time(self) -> float:
         """The latest simulated time any vehicle reported (NaN before any)."""

@@ -23,7 +23,7 @@ from typing import Any, TextIO
 from comms.mavudp import load_signing_key
 from gcs_tools.link.client import LinkError, VehicleLink
 from gcs_tools.link.forward import GcsForwarder
-from gcs_tools.link.tlog import SIM_TIME_STREAMS, TlogWriter
+from gcs_tools.link.tlog import TlogWriter
 from gcs_tools.results.live import TYPES as LIVE_TYPES
 from gcs_tools.results.live import LiveServer
 from gcs_tools.results.report import format_summary, write_report
@@ -135,7 +135,7 @@ class Run:
         for j in self.scenario.ids:
             host, port = self.gcs_addr[j]
             self.links[j] = VehicleLink(j, host, port, tlog, signing_key=self.key).start()
-            self.links[j].add_frame_listener(self.state.on_frame, SIM_TIME_STREAMS)
+            self.links[j].add_datagram_listener(self.state.on_datagram)
             if self.live is not None:
                 self.links[j].add_frame_listener(self.live.feed.on_frame, LIVE_TYPES)
         if self.options.gcs_out is not None:

@@ -89,6 +89,84 @@ def test_live_state_reads_the_payloads_it_is_given() -> None:
         assert list(v.xi_history) == [(2500, 40.0)]
 
 
+def _telemetry_frames(sysid: int) -> list[bytes]:
+    """A datagram's worth of a vehicle's telemetry, as its autopilot frames it: streams with
+    the simulated time, the watched and other NAMED_VALUE_FLOATs (one with a value of 0, whose
+    payload MAVLink 2 cuts), a message without the time, and one of another vehicle."""
+    mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    other = M.MAVLink(None, srcSystem=sysid + 1, srcComponent=1)
+    msgs = [(mav, mav.attitude_encode(2500, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)),
+            (mav, mav.named_value_float_encode(2500, b"e_y", 1.5)),
+            (mav, mav.named_value_float_encode(2500, b"e_z", 0.0)),
+            (mav, mav.named_value_float_encode(2500, b"xi", 40.0)),
+            (mav, mav.named_value_float_encode(2500, b"u_c", 9.0)),
+            (mav, mav.nav_controller_output_encode(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)),
+            (other, other.named_value_float_encode(9000, b"xi", -7.0)),
+            (mav, mav.local_position_ned_encode(2600, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)),
+            (mav, mav.named_value_float_encode(2600, b"xi", 40.2)),
+            (mav, mav.named_value_float_encode(2600, b"e_y", -0.25))]
+    return [bytes(m.pack(owner)) for owner, m in msgs]
+
+
+def test_live_state_of_a_datagram_is_that_of_its_frames() -> None:
+    """LiveState.on_datagram (one call a datagram) leaves the state on_frame leaves (a call a
+    frame), the other vehicle's frame left out as the transport leaves it out."""
+    raw = _telemetry_frames(2)
+    data = b"".join(raw)
+    spans, at = [], 0
+    for f in raw:
+        spans.append((at, at + len(f), f[7] | f[8] << 8 | f[9] << 16))
+        at += len(f)
+    own = [sp for sp in spans if data[sp[0] + 5] == 2]
+    a, b = LiveState([2], clock=lambda: 5.0), LiveState([2], clock=lambda: 5.0)
+    for f in raw:
+        decoded = M.MAVLink(None).decode(bytearray(f))
+        if decoded.get_srcSystem() == 2:
+            a.on_message(decoded)
+    b.on_datagram(2, data, own)
+    for s in (a, b):
+        v = s.vehicles[2]
+        assert (v.t, v.e_y, v.e_z, v.xi) == (2.6, -0.25, 0.0, pytest.approx(40.2))
+        assert [t for t, _ in v.xi_history] == [2500, 2600]
+    assert list(a.vehicles[2].xi_history) == list(b.vehicles[2].xi_history)
+    assert a.vehicles[2].wall_advanced == b.vehicles[2].wall_advanced == 5.0
+    b.on_datagram(2, data, [sp for sp in own if sp[2] == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT])
+    assert b.vehicles[2].t == 2.6  # nothing with a time: nothing changes
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_datagram_listeners_get_the_vehicles_frames_on_both_paths(signed: bool) -> None:
+    """One call per datagram on the fast path, one per message on pymavlink's (signed) path:
+    the vehicle's own MAVLink 2 frames, nobody else's."""
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(10)
+    key = bytes(range(32))
+    calls: list[tuple[int, bytes, list[tuple[int, int, int]]]] = []
+    if signed:
+        mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+        mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        raw = [bytes(mav.named_value_float_encode(2500 + k, b"xi", float(k)).pack(mav))
+               for k in range(3)]
+    else:
+        raw = _telemetry_frames(1)
+    try:
+        link = VehicleLink(1, "127.0.0.1", vehicle.getsockname()[1], None,
+                           signing_key=key if signed else None)
+        link.add_datagram_listener(lambda *c: calls.append(c))
+        with link.start():
+            _, gcs = vehicle.recvfrom(65535)
+            vehicle.sendto(b"".join(raw), gcs)
+            _wait(lambda: sum(len(c[2]) for c in calls) >= (3 if signed else 9))
+    finally:
+        vehicle.close()
+    assert all(sysid == 1 for sysid, _, _ in calls)
+    frames = [data[a:b] for _, data, spans in calls for a, b, _ in spans]
+    assert frames == [f for f in raw if f[5] == 1]  # as sent, the other vehicle's left out
+    assert len(calls) == (3 if signed else 1)
+
+
 def test_unknown_message_types_are_refused() -> None:
     with pytest.raises(ValueError, match="NO_SUCH"):
         message_ids(["ATTITUDE", "NO_SUCH"])
