@@ -1,11 +1,15 @@
 """Live state of a running mission from the vehicles' telemetry, and the status line drawn
 from it (simulated time, real-time factor, worst cross-track and formation errors).
 
-:class:`LiveState` is a :class:`~gcs_tools.link.client.VehicleLink` frame listener (it reads the
-few fields it needs from the raw payloads, no message objects): it keeps each
-vehicle's latest simulated time (``time_boot_ms``) and its reported ``e_y``, ``e_z`` and
-``xi`` (``NAMED_VALUE_FLOAT``, autopilot/telemetry.py). The status line shows them as they
-arrive; the figures of the run report are computed from the tlog afterwards.
+:class:`LiveState` is a :class:`~gcs_tools.link.client.VehicleLink` datagram listener (it reads
+the few fields it needs from the raw frames, no message objects): it keeps each vehicle's
+latest simulated time (``time_boot_ms``) and its reported ``e_y``, ``e_z`` and ``xi``
+(``NAMED_VALUE_FLOAT``, autopilot/telemetry.py). The receive threads only hold each datagram
+(the newest :data:`HELD` per vehicle); the reader's first question reads them: the status line
+and the end-of-run check ask a few times a second, the telemetry comes a hundred times a second
+per vehicle, and reading it in the receive threads cost the lockstep 1.8 % of its speed
+(bench/README.md, "sixth session"). The figures of the run report are computed from the tlog
+afterwards.
 
 On a terminal the line is redrawn in place about once a second of wall time; otherwise
 (a log file, a pipe) a plain line is printed each time the simulated time passes another
@@ -50,17 +54,32 @@ class VehicleState:
     xi_history: deque[tuple[int, float]] = field(default_factory=lambda: deque(maxlen=50))
 
 
+HELD = 32
+"""Datagrams held per vehicle until the state is read (older ones are dropped unread: the state
+is the newest telemetry's, the xi history what these held)."""
+
+
 @dataclass
 class LiveState:
-    """Latest telemetry of every vehicle (updated from the links' receive threads)."""
+    """Latest telemetry of every vehicle (held by the links' receive threads, read by the
+    first question after: module docstring)."""
 
     ids: Iterable[int]
     clock: Callable[[], float] = time.monotonic
-    vehicles: dict[int, VehicleState] = field(init=False)
+    _vehicles: dict[int, VehicleState] = field(init=False)
 
     def __post_init__(self) -> None:
-        self.vehicles = {j: VehicleState() for j in self.ids}
+        self._vehicles = {j: VehicleState() for j in self.ids}
+        # (wall s it came, datagram, its frames): deque appends and pops are atomic
+        self._held: dict[int, deque[tuple[float, bytes, list[tuple[int, int, int]]]]] = {
+            j: deque(maxlen=HELD) for j in self._vehicles}
         self._lock = threading.Lock()
+
+    @property
+    def vehicles(self) -> dict[int, VehicleState]:
+        """Each vehicle's state, with every datagram held so far read."""
+        self._absorb()
+        return self._vehicles
 
     def on_message(self, msg: mavlink.MAVLink_message) -> None:
         """:meth:`on_frame` of a message object (a listener of decoded messages)."""
@@ -68,7 +87,7 @@ class LiveState:
 
     def on_frame(self, sysid: int, msg_id: int, payload: bytes) -> None:
         """One message of vehicle ``sysid``: its id and full-length wire-order payload."""
-        v = self.vehicles.get(sysid)
+        v = self._vehicles.get(sysid)
         if v is None or msg_id not in SIM_TIME_IDS:
             return
         with self._lock:
@@ -86,14 +105,24 @@ class LiveState:
                         v.xi_history.append((t_ms, value))
 
     def on_datagram(self, sysid: int, data: bytes, spans: list[tuple[int, int, int]]) -> None:
-        """:meth:`on_frame` of every frame of one datagram of vehicle ``sysid`` (the
-        transport's datagram listener), in one call: the same state, at a thirtieth of the
-        cost of a call per frame (most of the telemetry is NAMED_VALUE_FLOAT)."""
-        v = self.vehicles.get(sysid)
-        if v is None:
-            return
+        """Hold one datagram of vehicle ``sysid`` (the transport's datagram listener, in its
+        receive thread): read at the next question, as :meth:`on_frame` of each of its frames."""
+        held = self._held.get(sysid)
+        if held is not None:
+            held.append((self.clock(), data, spans))
+
+    def _absorb(self) -> None:
+        with self._lock:
+            for sysid, held in self._held.items():
+                v = self._vehicles[sysid]
+                while held:
+                    self._read(v, *held.popleft())
+
+    @staticmethod
+    def _read(v: VehicleState, wall: float, data: bytes,
+              spans: list[tuple[int, int, int]]) -> None:
+        """One datagram into ``v``: what :meth:`on_frame` of its frames would leave."""
         newest = -1
-        values: list[tuple[int, str, float]] = []  # (t_ms, watched name, value), in order
         for a, _b, msg_id in spans:
             if msg_id not in SIM_TIME_IDS:
                 continue
@@ -104,18 +133,15 @@ class LiveState:
             if msg_id == _NVF_ID and n > 8:  # a named one: its value is whole
                 name = _WATCHED.get(data[a + 18:a + 10 + n].rstrip(b"\0"))
                 if name is not None:
-                    values.append((t_ms, name, _VALUE.unpack_from(data, a + 14)[0]))
-        if newest < 0:
-            return
-        with self._lock:
+                    value = _VALUE.unpack_from(data, a + 14)[0]
+                    setattr(v, name, value)
+                    if name == "xi":
+                        v.xi_history.append((t_ms, value))
+        if newest >= 0:
             t = newest * 1e-3
             if not t <= v.t:  # also when v.t is still NaN
                 v.t = t
-                v.wall_advanced = self.clock()
-            for t_ms, name, value in values:
-                setattr(v, name, value)
-                if name == "xi":
-                    v.xi_history.append((t_ms, value))
+                v.wall_advanced = wall
 
     def sim_time(self) -> float:
         """The latest simulated time any vehicle reported (NaN before any)."""
@@ -139,8 +165,9 @@ class LiveState:
     def formation_error(self, skip: Iterable[int] = ()) -> float:
         """Spread of xi_j at the latest instant every vehicle has reported (NaN with fewer
         than two vehicles, or no common instant yet)."""
+        vehicles = self.vehicles
         with self._lock:
-            hist = [dict(v.xi_history) for j, v in self.vehicles.items()
+            hist = [dict(v.xi_history) for j, v in vehicles.items()
                     if j not in skip and v.xi_history]  # fmt: skip
         if len(hist) < 2:
             return math.nan

@@ -134,6 +134,23 @@ def test_live_state_of_a_datagram_is_that_of_its_frames() -> None:
     assert b.vehicles[2].t == 2.6  # nothing with a time: nothing changes
 
 
+def test_live_state_holds_the_newest_datagrams_until_asked() -> None:
+    """The receive thread only holds a datagram; the first question reads what is held, the
+    newest HELD per vehicle (the state is the newest telemetry's either way)."""
+    from gcs_tools.run.progress import HELD
+
+    mav = M.MAVLink(None, srcSystem=2, srcComponent=1)
+    state = LiveState([2], clock=lambda: 7.0)
+    for k in range(HELD + 5):
+        frame = bytes(mav.named_value_float_encode(1000 + 100 * k, b"xi", float(k)).pack(mav))
+        state.on_datagram(2, frame, [(0, len(frame), M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)])
+    assert state._vehicles[2].xi_history == type(state._vehicles[2].xi_history)()  # unread
+    assert state.sim_time() == (1000 + 100 * (HELD + 4)) * 1e-3
+    v = state.vehicles[2]
+    assert v.xi == float(HELD + 4) and v.wall_advanced == 7.0
+    assert [t for t, _ in v.xi_history] == [1000 + 100 * k for k in range(5, HELD + 5)]
+
+
 @pytest.mark.parametrize("signed", [False, True])
 def test_datagram_listeners_get_the_vehicles_frames_on_both_paths(signed: bool) -> None:
     """One call per datagram on the fast path, one per message on pymavlink's (signed) path:
