@@ -19,11 +19,14 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import bisect
 import collections
 import dataclasses
 import json
+import math
 import os
 import runpy
+import statistics
 import sys
 import tempfile
 import time
@@ -34,17 +37,24 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 OUT_ENV = "BENCH_PHASES_DIR"
 CLOCK_ENV = "BENCH_PHASES_CLOCK"  # "cpu": thread CPU time instead of wall time
+TIMELINE_ENV = "BENCH_PHASES_TIMELINE"  # "1": also note when each timed call began
 
 _totals: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])  # label: [ns, calls]
+_starts: dict[str, list[int]] = collections.defaultdict(list)  # label: CLOCK_MONOTONIC ns
 
 
 def _timed(owner: Any, name: str, label: str) -> None:
-    """Replace ``owner.name`` by a wrapper that adds its wall time to ``label``."""
+    """Replace ``owner.name`` by a wrapper that adds its wall time to ``label`` (and, for
+    ``--timeline``, notes the system-wide monotonic instant of each call)."""
     func = getattr(owner, name)
     clock = time.thread_time_ns if os.environ.get(CLOCK_ENV) == "cpu" else time.perf_counter_ns
     entry = _totals[label]
+    starts = _starts[label] if os.environ.get(TIMELINE_ENV) == "1" else None
+    monotonic = time.monotonic_ns
 
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if starts is not None:
+            starts.append(monotonic())
         t0 = clock()
         try:
             return func(*args, **kwargs)
@@ -116,7 +126,7 @@ def _instrument(module: str) -> Callable[[], int]:
             (client.VehicleLink, "_take_frames", "  take one datagram"),
             (tlog.TlogWriter, "write_frames", "    tlog its frames"),
             (mavframe, "decode_frame", "    decode a message someone reads"),
-            (progress.LiveState, "on_frame", "    live state (progress line)"),
+            (progress.LiveState, "on_datagram", "    live state: hold it (progress line)"),
         ):
             _timed(owner, name, label)
         return lambda: 0
@@ -129,7 +139,8 @@ def _dump(module: str) -> None:
     folder = os.environ.get(OUT_ENV)
     if folder:
         path = Path(folder) / f"{module}.{os.getpid()}.json"
-        path.write_text(json.dumps({"module": module, "timers": dict(_totals)}))
+        path.write_text(json.dumps({"module": module, "timers": dict(_totals),
+                                    "starts": {k: v for k, v in _starts.items() if v}}))
 
 
 def child(argv: list[str]) -> int:
@@ -158,6 +169,44 @@ def table(folder: Path) -> list[str]:
     return lines
 
 
+# What marks a control cycle of the plant (from one state sent to the next) as one of a kind.
+_CYCLE = "send the states"
+_KINDS = (("records out", "plant_sim", "  the fates of the step (Relay.step)"),
+          ("packet in", "plant_sim", "  packets off the Zenoh channel (drain)"),
+          ("telemetry out", "autopilot", "      frame, batch and send them"),
+          ("ground station", "gcs", "    take one datagram"))
+
+
+def timeline(folder: Path) -> list[str]:
+    """The plant's cycles by what happened in them (the medium's records out, a packet in, an
+    autopilot's telemetry sent, the ground station taking a datagram): how many, their mean and
+    median wall us, and what each kind adds to the mean cycle over the plain cycles' median.
+    Resent states (held clock, a lost datagram) count as cycle starts too: few."""
+    starts: dict[tuple[str, str], list[int]] = collections.defaultdict(list)
+    for path in folder.glob("*.json"):
+        data = json.loads(path.read_text())
+        for label, ts in data.get("starts", {}).items():
+            starts[(data["module"], label)].extend(ts)
+    cycles = sorted(starts.get(("plant_sim", _CYCLE), []))
+    if len(cycles) < 2:
+        return ["timeline: no cycles recorded"]
+    marks = {kind: sorted(starts.get((module, label), [])) for kind, module, label in _KINDS}
+    by_kind: dict[str, list[float]] = collections.defaultdict(list)
+    for a, b in zip(cycles, cycles[1:], strict=False):
+        kinds = [k for k, ts in marks.items()
+                 if bisect.bisect_left(ts, b) > bisect.bisect_left(ts, a)]
+        by_kind[" + ".join(kinds) or "plain"].append((b - a) * 1e-3)
+    n = len(cycles) - 1
+    plain = statistics.median(by_kind["plain"]) if by_kind.get("plain") else math.nan
+    lines = [f"cycles by what happened in them ({n} cycles, mean "
+             f"{sum(map(sum, by_kind.values())) / n:.0f} us, plain median {plain:.0f} us):"]
+    for kind, us in sorted(by_kind.items(), key=lambda kv: -sum(kv[1])):
+        extra = (sum(us) - len(us) * plain) / n
+        lines.append(f"  {kind:58s} {len(us):6d} cycles  mean {statistics.mean(us):6.0f}  "
+                     f"median {statistics.median(us):6.0f} us  adds {extra:6.1f} us a cycle")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--child":
@@ -170,6 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu", action="store_true",
                     help="time the thread's CPU time, not wall time: what a call costs, without "
                     "the time other processes ran meanwhile (each timer costs ~1 us more)")
+    ap.add_argument("--timeline", action="store_true",
+                    help="also note when each timed call began (system-wide monotonic clock) "
+                    "and print the plant's cycles by what happened in them: what the medium's "
+                    "records, the packets, the telemetry and the ground station add to a cycle")
     args = ap.parse_args(argv)
 
     from gcs_tools.run.launch import Launcher
@@ -193,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
         timers.mkdir()
         os.environ[OUT_ENV] = str(timers)
         os.environ[CLOCK_ENV] = "cpu" if args.cpu else "wall"
+        os.environ[TIMELINE_ENV] = "1" if args.timeline else "0"
         os.environ["PYTHONPATH"] = os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
         _instrument("gcs")
@@ -205,6 +259,8 @@ def main(argv: list[str] | None = None) -> int:
         stats = (work / "run" / "plant.log").read_text().partition(" stats ")[2].split("\n")[0]
         print(f"mean {'CPU' if args.cpu else 'wall'} time per call:")
         print("\n".join(table(timers)))
+        if args.timeline:
+            print("\n".join(timeline(timers)))
         if stats:
             s = json.loads(stats)
             median = s["cycle_median_us"]
