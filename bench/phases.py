@@ -174,7 +174,7 @@ _CYCLE = "send the states"
 _KINDS = (("records out", "plant_sim", "  the fates of the step (Relay.step)"),
           ("packet in", "plant_sim", "  packets off the Zenoh channel (drain)"),
           ("telemetry out", "autopilot", "      frame, batch and send them"),
-          ("ground station", "gcs", "    take one datagram"))
+          ("ground station", "gcs", "  take one datagram"))
 
 
 def timeline(folder: Path) -> list[str]:
