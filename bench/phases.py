@@ -72,7 +72,6 @@ def _instrument(module: str) -> Callable[[], int]:
     if module == "autopilot":
         import autopilot.__main__ as entry
         from autopilot import control_step, formation, gcs_link, telemetry_sender, vehicle
-        from autopilot import navigation as navigation_mod
 
         for owner, name, label in (
             (entry, "_serve_plant", "state in -> command out -> rest of the step"),
@@ -81,7 +80,6 @@ def _instrument(module: str) -> Callable[[], int]:
             (control_step, "cross_track_control", "    laws (cross_track_control)"),
             (control_step, "allocate", "    allocation"),
             (control_step, "path_relative", "    path_relative"),
-            (navigation_mod, "nav_from_sensors", "    nav_from_sensors"),
             (vehicle, "nav_from_sensors", "    nav_from_sensors (vehicle)"),
             (vehicle, "sample_problem", "    sample_problem"),
             (modem.Modem, "take", "      deliveries handed over (modem.take)"),

@@ -144,7 +144,8 @@ def test_phase_timers_report_every_process_kind(capsys):
     assert "gcs (1 process):" in out
     rows = [re.match(r"^\s*(.+?)\s+(\d+) calls\s+([\d.]+) us per call$", line)
             for line in out.splitlines() if "us per call" in line]
-    assert len(rows) == 26 and all(rows)  # 24 + the medium's deliver and settle
+    # 24, the medium's deliver and settle, five of its pieces, five pieces of the laws' step
+    assert len(rows) == 36 and all(rows)
     calls = {m.group(1): int(m.group(2)) for m in rows}
     assert all(float(m.group(3)) > 0.0 for m in rows)
     assert calls["laws and coordination (on_sensors)"] >= 300  # 3 s at 100 Hz

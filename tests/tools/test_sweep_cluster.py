@@ -107,11 +107,21 @@ def _rows(out: Path) -> list[dict[str, str]]:
 
 
 def _mission_descendants(pid: int) -> list[psutil.Process]:
+    """The missions among ``pid``'s descendants. A mission's child forked but not yet exec'd
+    still shows the mission's command line: one whose parent is a mission is not counted."""
+    out = []
     try:
-        return [c for c in psutil.Process(pid).children(recursive=True)
-                if "gcs_tools/mission.py" in " ".join(c.cmdline())]
+        procs = psutil.Process(pid).children(recursive=True)
     except psutil.Error:
         return []
+    for c in procs:
+        try:
+            if ("gcs_tools/mission.py" in " ".join(c.cmdline())
+                    and "gcs_tools/mission.py" not in " ".join(c.parent().cmdline())):
+                out.append(c)
+        except (psutil.Error, AttributeError):  # gone meanwhile (parent() may be None)
+            continue
+    return out
 
 
 def _alive(procs: list[psutil.Process]) -> list[str]:
