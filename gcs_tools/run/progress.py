@@ -29,16 +29,13 @@ from typing import TextIO
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from comms import mavframe
 from gcs_tools.link.tlog import SIM_TIME_IDS
 
 TTY_PERIOD = 1.0  # wall s between redraws on a terminal
 RATE_WINDOW = 5.0  # wall s over which the real-time factor is measured
 LINES = 10  # plain lines per run when not on a terminal
 _NVF_ID = mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
-_NVF = struct.Struct("<If10s")  # NAMED_VALUE_FLOAT in wire order: time_boot_ms, value, name
-_TIME = struct.Struct("<I")
-_VALUE = struct.Struct("<f")
+_VALUE = struct.Struct("<f")  # NAMED_VALUE_FLOAT's value, after its time_boot_ms
 _WATCHED = {b"e_y": "e_y", b"e_z": "e_z", b"xi": "xi"}
 
 
@@ -81,32 +78,9 @@ class LiveState:
         self._absorb()
         return self._vehicles
 
-    def on_message(self, msg: mavlink.MAVLink_message) -> None:
-        """:meth:`on_frame` of a message object (a listener of decoded messages)."""
-        self.on_frame(msg.get_srcSystem(), msg.get_msgId(), mavframe.payload_of(msg))
-
-    def on_frame(self, sysid: int, msg_id: int, payload: bytes) -> None:
-        """One message of vehicle ``sysid``: its id and full-length wire-order payload."""
-        v = self._vehicles.get(sysid)
-        if v is None or msg_id not in SIM_TIME_IDS:
-            return
-        with self._lock:
-            t_ms = _TIME.unpack_from(payload)[0]
-            t = t_ms * 1e-3
-            if not t <= v.t:  # also when v.t is still NaN
-                v.t = t
-                v.wall_advanced = self.clock()
-            if msg_id == _NVF_ID:
-                _, value, raw = _NVF.unpack_from(payload)
-                name = _WATCHED.get(raw.rstrip(b"\0"))
-                if name is not None:
-                    setattr(v, name, value)
-                    if name == "xi":
-                        v.xi_history.append((t_ms, value))
-
     def on_datagram(self, sysid: int, data: bytes, spans: list[tuple[int, int, int]]) -> None:
         """Hold one datagram of vehicle ``sysid`` (the transport's datagram listener, in its
-        receive thread): read at the next question, as :meth:`on_frame` of each of its frames."""
+        receive thread): read at the next question."""
         held = self._held.get(sysid)
         if held is not None:
             held.append((self.clock(), data, spans))
@@ -121,7 +95,8 @@ class LiveState:
     @staticmethod
     def _read(v: VehicleState, wall: float, data: bytes,
               spans: list[tuple[int, int, int]]) -> None:
-        """One datagram into ``v``: what :meth:`on_frame` of its frames would leave."""
+        """One datagram into ``v``: the newest time of its streams that carry one
+        (``time_boot_ms`` leads their payload), the watched NAMED_VALUE_FLOATs in order."""
         newest = -1
         for a, _b, msg_id in spans:
             if msg_id not in SIM_TIME_IDS:

@@ -66,27 +66,11 @@ def test_tlog_gets_everything_listeners_only_their_types(tmp_path: Path) -> None
     assert got == raw + [raw[1]]  # every whole frame, as sent (the truncated one is not one)
 
 
-def test_live_state_reads_the_payloads_it_is_given() -> None:
-    """LiveState.on_frame (raw payloads) and on_message (objects) agree; time_boot_ms leads
-    the wire-order payload of every stream it takes the simulated time from."""
+def test_every_stream_the_live_state_takes_the_time_from_leads_with_it() -> None:
+    """LiveState reads time_boot_ms at the start of the wire-order payload of these streams."""
     for name in SIM_TIME_STREAMS:
         cls = M.mavlink_map[next(iter(message_ids([name])))]
         assert cls.ordered_fieldnames[0] == "time_boot_ms" and cls.unpacker.format[:2] == "<I"
-    mav = M.MAVLink(None, srcSystem=2, srcComponent=1)
-    a, b = LiveState([2], clock=lambda: 5.0), LiveState([2], clock=lambda: 5.0)
-    msgs = [mav.named_value_float_encode(2500, n, v) for n, v in ((b"e_y", 1.5), (b"e_z", -0.5),
-                                                                  (b"xi", 40.0), (b"u_c", 9.0))]
-    msgs.append(mav.attitude_encode(2600, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-    for m in msgs:
-        decoded = M.MAVLink(None).decode(bytearray(m.pack(mav)))
-        a.on_message(decoded)
-        payload = decoded.get_msgbuf()[10:-2]
-        full = type(decoded).unpacker.size
-        b.on_frame(2, decoded.get_msgId(), bytes(payload) + bytes(full - len(payload)))
-    for s in (a, b):
-        v = s.vehicles[2]
-        assert (v.t, v.e_y, v.e_z, v.xi) == (2.6, 1.5, -0.5, 40.0)
-        assert list(v.xi_history) == [(2500, 40.0)]
 
 
 def _telemetry_frames(sysid: int) -> list[bytes]:
@@ -108,9 +92,10 @@ def _telemetry_frames(sysid: int) -> list[bytes]:
     return [bytes(m.pack(owner)) for owner, m in msgs]
 
 
-def test_live_state_of_a_datagram_is_that_of_its_frames() -> None:
-    """LiveState.on_datagram (one call a datagram) leaves the state on_frame leaves (a call a
-    frame), the other vehicle's frame left out as the transport leaves it out."""
+def test_live_state_of_a_datagram_is_that_of_its_messages() -> None:
+    """LiveState.on_datagram leaves the newest time and the watched values of the vehicle's
+    messages as pymavlink decodes them, in their order (the other vehicle's frame left out as
+    the transport leaves it out)."""
     raw = _telemetry_frames(2)
     data = b"".join(raw)
     spans, at = [], 0
@@ -118,20 +103,22 @@ def test_live_state_of_a_datagram_is_that_of_its_frames() -> None:
         spans.append((at, at + len(f), f[7] | f[8] << 8 | f[9] << 16))
         at += len(f)
     own = [sp for sp in spans if data[sp[0] + 5] == 2]
-    a, b = LiveState([2], clock=lambda: 5.0), LiveState([2], clock=lambda: 5.0)
-    for f in raw:
-        decoded = M.MAVLink(None).decode(bytearray(f))
-        if decoded.get_srcSystem() == 2:
-            a.on_message(decoded)
-    b.on_datagram(2, data, own)
-    for s in (a, b):
-        v = s.vehicles[2]
-        assert (v.t, v.e_y, v.e_z, v.xi) == (2.6, -0.25, 0.0, pytest.approx(40.2))
-        assert [t for t, _ in v.xi_history] == [2500, 2600]
-    assert list(a.vehicles[2].xi_history) == list(b.vehicles[2].xi_history)
-    assert a.vehicles[2].wall_advanced == b.vehicles[2].wall_advanced == 5.0
-    b.on_datagram(2, data, [sp for sp in own if sp[2] == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT])
-    assert b.vehicles[2].t == 2.6  # nothing with a time: nothing changes
+    decoded = [M.MAVLink(None).decode(bytearray(f)) for f in raw]
+    mine = [m for m in decoded if m.get_srcSystem() == 2]
+    named = [(m.time_boot_ms, m.name, m.value) for m in mine
+             if m.get_type() == "NAMED_VALUE_FLOAT"]
+    state = LiveState([2], clock=lambda: 5.0)
+    state.on_datagram(2, data, own)
+    v = state.vehicles[2]
+    assert v.t == max(getattr(m, "time_boot_ms", 0) for m in mine) * 1e-3 == 2.6
+    last = {n: val for _, n, val in named}
+    assert (v.e_y, v.e_z, v.xi) == (last["e_y"], last["e_z"], last["xi"]) == (-0.25, 0.0,
+                                                                              last["xi"])
+    assert list(v.xi_history) == [(t, val) for t, n, val in named if n == "xi"]
+    assert v.wall_advanced == 5.0
+    no_time = [sp for sp in own if sp[2] == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT]
+    state.on_datagram(2, data, no_time)
+    assert state.vehicles[2].t == 2.6  # nothing with a time: nothing changes
 
 
 def test_live_state_holds_the_newest_datagrams_until_asked() -> None:

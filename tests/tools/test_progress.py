@@ -19,8 +19,9 @@ def test_status_line_on_a_terminal_and_in_a_log() -> None:
     def feed(sysid: int, t: float, e_y: float, xi: float) -> None:
         mav.srcSystem = sysid
         for name, value in (("e_y", e_y), ("e_z", 0.0), ("xi", xi)):
-            msg = mav.named_value_float_encode(int(t * 1e3), name.encode(), value)
-            state.on_message(M.MAVLink(None).decode(bytearray(msg.pack(mav))))
+            frame = bytes(mav.named_value_float_encode(int(t * 1e3), name.encode(),
+                                                       value).pack(mav))
+            state.on_datagram(sysid, frame, [(0, len(frame), M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)])
 
     class Tty(io.StringIO):
         def isatty(self) -> bool:
