@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import operator
 import struct
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -230,6 +231,54 @@ def frame_spans(data: bytes) -> list[tuple[int, int, int]] | None:
     """(start, end, msg_id) of every frame of ``data``, or None unless the datagram is nothing
     but whole, CRC-valid, unsigned MAVLink 2 frames of messages of the dialect."""
     return frame_spans_of(data, _ALL)
+
+
+def field_picker(msg_id: int, names: Sequence[str]) -> Callable[[tuple], tuple]:
+    """A function from the wire-order tuple of a ``msg_id`` payload (:func:`unpack_frame`) to
+    the values of its fields ``names``, as pymavlink's message holds them (a char array cut
+    at its first NUL and decoded as ASCII, as the dialect's generated constructors do).
+    Only scalar and char-array fields; ``KeyError``/``ValueError`` name a field that is not."""
+    cls, fields = _FIELDS[msg_id]
+    picks = []
+    for name in names:
+        order = cls.fieldnames.index(name)
+        tip, n = fields[order]
+        if n != 1:
+            raise ValueError(f"{cls.msgname}.{name} is an array: not picked")
+        picks.append((tip, cls.fieldtypes[order] == "char"))
+
+    getter = operator.itemgetter(*(tip for tip, _ in picks))
+    plain = getter if len(picks) > 1 else lambda t: (getter(t),)
+    texts = [k for k, (_, text) in enumerate(picks) if text]
+    if not texts:
+        return plain
+    decoded: dict[bytes, str] = {}  # a stream's names repeat: each decoded once
+
+    def pick(t: tuple) -> tuple:
+        values = list(plain(t))
+        for k in texts:
+            raw = values[k]
+            text = decoded.get(raw)
+            if text is None:
+                text = decoded[raw] = raw.split(b"\0", 1)[0].decode("ascii", errors="replace")
+            values[k] = text
+        return tuple(values)
+
+    return pick
+
+
+def unpack_frame(data: bytes, start: int, end: int, msg_id: int) -> tuple | None:
+    """The wire-order payload tuple of the frame ``data[start:end]`` of ``msg_id`` (one frame
+    of a tlog record, say), or None unless it is a whole, CRC-valid, unsigned MAVLink 2 frame
+    of that message of the dialect (the caller then takes pymavlink's decoder)."""
+    entry = _ALL.get(msg_id)
+    if (entry is None or end - start < HEADER_LEN + CRC_LEN or data[start] != STX_V2
+            or data[start + 2] != 0 or data[start + 1] > entry[1]
+            or end != start + HEADER_LEN + data[start + 1] + CRC_LEN):
+        return None
+    if crc16(entry[0], crc16(data[start + 1:end - CRC_LEN])) != data[end - 2] | data[end - 1] << 8:
+        return None
+    return _FIELDS[msg_id][0].unpacker.unpack(_padded(data, start, end, entry[1]))
 
 
 def decode_frame(data: bytes, start: int, end: int, msg_id: int) -> mavlink2.MAVLink_message:

@@ -29,10 +29,10 @@ import math
 import struct
 import threading
 import time
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -193,6 +193,38 @@ def _decode(mav: mavlink.MAVLink, frame: bytes) -> mavlink.MAVLink_message | Non
     return None if isinstance(msg, mavlink.MAVLink_unknown) else msg
 
 
+_Decoded = TypeVar("_Decoded")
+
+
+def _scan(data: bytes, wanted: frozenset[int] | None,
+          decode: Callable[[int, int, int], _Decoded | None]) -> Iterator[tuple[int, _Decoded]]:
+    """(stamp, ``decode(start, end, msg_id)``) of every record of a tlog's bytes whose message id
+    is ``wanted`` (all when None), in file order: the rules of :func:`read_tlog`. ``decode``
+    gives None for a frame that does not decode (bad CRC, an id outside the dialect)."""
+    at, end = 0, len(data)
+    aligned = True  # False after garbage: each candidate must prove itself by its CRC
+    while at + _STAMP.size < end:
+        start = at + _STAMP.size
+        frame = _frame_length(data, start)
+        if frame is None or start + frame[0] > end:
+            if frame is not None and aligned:
+                return  # the truncated last record
+            aligned = False
+            at += 1
+            continue
+        length, msgid = frame
+        value = None
+        if not aligned or wanted is None or msgid in wanted:
+            value = decode(start, start + length, msgid)
+            if value is None and not aligned:
+                at += 1
+                continue
+        aligned = True
+        if value is not None and (wanted is None or msgid in wanted):
+            yield _STAMP.unpack_from(data, at)[0], value
+        at = start + length
+
+
 def read_tlog(
     path: Path | str, msg_ids: Collection[int] | None = None
 ) -> Iterator[tuple[float, mavlink.MAVLink_message]]:
@@ -207,28 +239,8 @@ def read_tlog(
     mav = mavlink.MAVLink(None)
     mav.robust_parsing = True
     wanted = None if msg_ids is None else frozenset(msg_ids)
-    at, end = 0, len(data)
-    aligned = True  # False after garbage: each candidate must prove itself by its CRC
-    while at + _STAMP.size < end:
-        start = at + _STAMP.size
-        frame = _frame_length(data, start)
-        if frame is None or start + frame[0] > end:
-            if frame is not None and aligned:
-                return  # the truncated last record
-            aligned = False
-            at += 1
-            continue
-        length, msgid = frame
-        msg = None
-        if not aligned or wanted is None or msgid in wanted:
-            msg = _decode(mav, data[start : start + length])
-            if msg is None and not aligned:
-                at += 1
-                continue
-        aligned = True
-        if msg is not None and (wanted is None or msgid in wanted):
-            yield _STAMP.unpack_from(data, at)[0] * 1e-6, msg
-        at = start + length
+    for stamp, msg in _scan(data, wanted, lambda a, b, _id: _decode(mav, data[a:b])):
+        yield stamp * 1e-6, msg
 
 
 def read_tlog_wall(
@@ -240,10 +252,57 @@ def read_tlog_wall(
     ids = None if msg_ids is None else {*msg_ids, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME}
     wall_of_mark: float | None = None
     for stamp, msg in read_tlog(path, ids):
-        if (msg.get_msgId() == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
-                and msg.get_srcSystem() == MARK_SYSID and msg.get_srcComponent() == MARK_COMPID):
+        msg_id = msg.get_msgId()
+        if _is_mark(msg_id, msg.get_srcSystem(), msg.get_srcComponent()):
             wall_of_mark = msg.time_unix_usec * 1e-6
-            continue
-        if msg_ids is not None and msg.get_msgId() not in msg_ids:
-            continue
-        yield stamp, stamp if wall_of_mark is None else wall_of_mark, msg
+        elif msg_ids is None or msg_id in msg_ids:
+            yield stamp, stamp if wall_of_mark is None else wall_of_mark, msg
+
+
+def _is_mark(msg_id: int, sysid: int, compid: int) -> bool:
+    """A wall-time mark of a "sim" tlog (module docstring)."""
+    return (msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME and sysid == MARK_SYSID
+            and compid == MARK_COMPID)
+
+
+Record = tuple[float, int, int, int, tuple]
+"""(wall s, system id, component id, message id, field values) of one record
+(:func:`read_tlog_fields`)."""
+
+
+def read_tlog_fields(path: Path | str, fields: Mapping[int, Sequence[str]]) -> Iterator[Record]:
+    """:func:`read_tlog_wall`'s records of the message ids in ``fields``, each as its wall
+    time, system and component id, message id and the values of the fields named there (in
+    that order, as pymavlink's message holds them), read without a pymavlink message per
+    record: about half the cost (the run report reads every position, attitude and formation
+    value of a run). Frames the fast path does not take (MAVLink 1, signed) go through
+    pymavlink. SYSTEM_TIME is not among the ids: its records are the marks."""
+    data = Path(path).read_bytes()
+    mav = mavlink.MAVLink(None)
+    mav.robust_parsing = True
+    mark = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
+    if mark in fields:
+        raise ValueError("SYSTEM_TIME records are the wall-time marks: read them with read_tlog")
+    names = {**fields, mark: ("time_unix_usec",)}
+    picks = {i: mavframe.field_picker(i, n) for i, n in names.items()}
+    unpack = mavframe.unpack_frame
+
+    def decode(a: int, b: int, msg_id: int) -> tuple[int, int, tuple] | None:
+        t = unpack(data, a, b, msg_id)
+        if t is not None:  # unsigned MAVLink 2, what the SITL's links send
+            return data[a + 5], data[a + 6], picks[msg_id](t)
+        msg = _decode(mav, data[a:b])
+        if msg is None:
+            return None
+        return (msg.get_srcSystem(), msg.get_srcComponent(),
+                tuple(getattr(msg, n) for n in names[msg_id]))
+
+    wall_of_mark: float | None = None
+    for stamp, (msg_id, sysid, compid, values) in _scan(
+            data, frozenset(names),
+            lambda a, b, i: None if (r := decode(a, b, i)) is None else (i, *r)):
+        if _is_mark(msg_id, sysid, compid):
+            wall_of_mark = values[0] * 1e-6
+        elif msg_id in fields:
+            yield (stamp * 1e-6 if wall_of_mark is None else wall_of_mark, sysid, compid,
+                   msg_id, values)

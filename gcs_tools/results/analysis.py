@@ -25,7 +25,7 @@ from os import PathLike
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.link.tlog import read_tlog_wall
+from gcs_tools.link.tlog import read_tlog_fields
 from gcs_tools.results.truth import TRUTH_FILE, read_truth
 from geometry.path import CrossTrackError, Path, cross_track_errors
 from geometry.turn_path import TurnPath, locate_series, segment_of
@@ -46,12 +46,12 @@ LINK_CAUSES = {"snr": "lnk_snr", "collision": "lnk_col", "half_duplex": "lnk_hd"
 CROSS_TRACK_SETTLED = 1.0  # m: "on the line" for the settle time of each vehicle (report, plots)
 CROSS_TRACK_SETTLED_FINE = 0.5  # m: the second, finer settle threshold (summary.json's 0.5m)
 FORMATION_SETTLED = 0.5  # m: "in formation" for the settle time of the along-track error
-_IDS = (
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    M.MAVLINK_MSG_ID_ATTITUDE,
-    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
-    M.MAVLINK_MSG_ID_STATUSTEXT,
-)
+_FIELDS = {  # what the report reads of each message (gcs_tools.link.tlog.read_tlog_fields)
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz"),
+    M.MAVLINK_MSG_ID_ATTITUDE: ("time_boot_ms", "roll", "pitch", "yaw"),
+    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: ("time_boot_ms", "name", "value"),
+    M.MAVLINK_MSG_ID_STATUSTEXT: ("severity", "text"),
+}
 _EMPTY = np.zeros(0)
 
 
@@ -157,23 +157,26 @@ def _read(tlog: str) -> tuple[dict[int, _Raw], list[tuple[float, int, int, str]]
     raw: dict[int, _Raw] = {}
     texts: list[tuple[float, int, int, str]] = []
     first = last = math.nan
-    for _, wall, m in read_tlog_wall(tlog, _IDS):
+    for wall, sysid, _compid, mid, v in read_tlog_fields(tlog, _FIELDS):
         if math.isnan(first):
             first = wall
         last = wall
-        sysid = m.get_srcSystem()
-        mid = m.get_msgId()
         if mid == M.MAVLINK_MSG_ID_STATUSTEXT:
-            texts.append((wall, sysid, m.severity, m.text))
+            texts.append((wall, sysid, v[0], v[1]))
             continue
-        r = raw.setdefault(sysid, _Raw())
+        r = raw.get(sysid)
+        if r is None:
+            r = raw[sysid] = _Raw()
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             # Held at t=0 the streams repeat the initial state: one sample per instant.
-            r.pos[m.time_boot_ms] = (wall, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+            r.pos[v[0]] = (wall, *v[1:])
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            r.att[m.time_boot_ms] = (m.roll, m.pitch, m.yaw)
+            r.att[v[0]] = v[1:]
         else:
-            r.named.setdefault(m.name, {})[m.time_boot_ms] = m.value
+            named = r.named.get(v[1])
+            if named is None:
+                named = r.named[v[1]] = {}
+            named[v[0]] = v[2]
     return raw, texts, (first, last)
 
 

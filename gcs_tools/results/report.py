@@ -230,16 +230,19 @@ def write_csv(run: RunLog, path: Path) -> int:
                 *(tr.link[n] for n in LINK_VALUES),
                 *(tr.reported[n] for n in CURRENT_VALUES), tr.wall,
             ]  # fmt: skip
-            truth = truth_columns(tr, run.truth.get(j))
-            for t, *rest, wall, tn, te, td, en, ee, ed in zip(*cols, *truth, strict=True):
-                w.writerow([f"{t:.3f}", *(_cell(v) for v in rest), f"{wall:.3f}",
-                            *(_cell(v) for v in (tn, te, td, en, ee, ed))])
+            # As Python numbers (tolist): formatting numpy scalars one by one costs 2-3x more.
+            lists = [np.asarray(c).tolist() for c in (*cols, *truth_columns(tr, run.truth.get(j)))]
+            for t, *rest, wall, tn, te, td, en, ee, ed in zip(*lists, strict=True):
+                w.writerow([f"{t:.3f}", *map(_cell, rest), f"{wall:.3f}",
+                            *map(_cell, (tn, te, td, en, ee, ed))])
                 rows += 1
     return rows
 
 
 def _cell(v: Any) -> str:
     """An integer as such, a float to 7 significant digits (mm up to 10 km), NaN empty."""
+    if type(v) is float:
+        return "" if v != v else f"{v:.7g}"
     if isinstance(v, int | np.integer):
         return str(int(v))
     f = float(v)

@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_tools.link.tlog import read_tlog
+from gcs_tools.link.tlog import read_tlog_fields
 
 TRUTH_FILE = "truth.tlog"
 PLANT_SYSID = 200
+_TRUE_STATE = ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
 TruthRows = dict[int, dict[int, tuple[float, float, float, float, float, float]]]
 
 
@@ -33,10 +34,10 @@ def read_truth(path: Path | str) -> TruthRows:
     out: TruthRows = {}
     if not path.is_file():
         return out
-    for _, m in read_tlog(path, [mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED]):
-        if m.get_srcSystem() == PLANT_SYSID:
-            out.setdefault(m.get_srcComponent(), {})[m.time_boot_ms] = (
-                m.x, m.y, m.z, m.vx, m.vy, m.vz)
+    fields = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _TRUE_STATE}
+    for _, sysid, compid, _, (ms, *state) in read_tlog_fields(path, fields):
+        if sysid == PLANT_SYSID:
+            out.setdefault(compid, {})[ms] = tuple(state)
     return out
 
 
