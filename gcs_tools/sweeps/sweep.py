@@ -300,6 +300,24 @@ def default_jobs(cores: int | None = None) -> int:
     return max(2, (cores or os.cpu_count() or 2) // 2)
 
 
+def balanced_jobs(runs: int, cores: int | None = None) -> int:
+    """Runs at once when ``--jobs`` is not given: :func:`default_jobs`, or up to half again
+    as many when that leaves no last round with CPUs idle. The runs' lockstep is CPU-bound,
+    so k runs at once take about max(k, base) / base times as long as one round of base runs
+    (measured on 2 CPUs: three 300 s paper runs 41.7 s all at once against 44.9 s as 2 and
+    then 1 alone; eight 60 s runs as long at 4 at once as at 2; bench/README.md); of the
+    counts that model gives the shortest sweep, the smallest."""
+    base = default_jobs(cores)
+    if runs <= base:
+        return max(1, runs)
+
+    def rounds(jobs: int) -> float:
+        whole, rest = divmod(runs, jobs)
+        return whole * jobs / base + (max(rest, base) / base if rest else 0.0)
+
+    return min(range(base, base + base // 2 + 1), key=lambda jobs: (rounds(jobs), jobs))
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="python -m gcs_tools.sweep",
@@ -316,9 +334,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--cluster", metavar="tcp://HOST:PORT",
                     help="run on the Dask cluster of this scheduler (dask scheduler / dask "
                     "worker; docs/sweeps.md); default: this machine")
-    ap.add_argument("--jobs", type=int, default=default_jobs(),
-                    help="without --cluster: runs at once (default: cores / 2, at least 2; "
-                    "each run is N+2 processes)")
+    ap.add_argument("--jobs", type=int, default=None,
+                    help="without --cluster: runs at once (default: cores / 2, at least 2, "
+                    "raised by up to half to run the last round whole, e.g. 3 runs at once "
+                    "on 2 CPUs; each run is N+2 processes)")
     ap.add_argument("--out", type=Path, required=True,
                     help="output folder (the same one again: complete runs are skipped)")
     ap.add_argument("--rerun", action="store_true",
@@ -342,7 +361,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         args.sets = [parse_set(s) for s in args.set]
     except ValueError as e:
         ap.error(str(e))
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         ap.error(f"--jobs {args.jobs}: must be >= 1")
     if args.seeds is not None and args.seeds < 1:
         ap.error(f"--seeds {args.seeds}: must be >= 1 (leave it out for the scenario's seed)")
@@ -464,6 +483,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     todo = [s for s in specs if s.tag not in done]
     rows: dict[str, Row] = {tag: row for tag, row in done.items()}
     sweep = uuid.uuid4().hex[:12]
+    if args.jobs is None:
+        args.jobs = balanced_jobs(len(todo))
     parallel = (args.cluster is not None or args.jobs > 1) and len(todo) > 1
     jobs = [{"sweep": sweep, "tag": s.tag, "scenario": checked.scenarios[s.tag],
              "extra": mission_args,

@@ -311,4 +311,16 @@ def test_two_tiny_runs_in_parallel_then_resumed(tmp_path):
 
 def test_default_jobs_are_half_the_cores_but_at_least_two():
     assert [sweep.default_jobs(n) for n in (1, 2, 3, 4, 16)] == [2, 2, 2, 2, 8]
-    assert sweep.parse_args(["s.yaml", "--out", "o"]).jobs == sweep.default_jobs()
+    assert sweep.parse_args(["s.yaml", "--out", "o"]).jobs is None  # balanced_jobs, later
+    assert sweep.parse_args(["s.yaml", "--out", "o", "--jobs", "5"]).jobs == 5
+
+
+def test_the_last_round_runs_whole_when_half_again_as_many_at_once_make_it_shorter():
+    on_2 = [sweep.balanced_jobs(runs, cores=2) for runs in range(1, 11)]
+    # 3 runs: one round of 3, not 2 + 1 alone; 5: 3 + 2, not 2 + 2 + 1; 7: 2 (3 + 3 + 1 is
+    # no shorter).
+    assert on_2 == [1, 2, 3, 2, 3, 2, 2, 2, 3, 2]
+    # 16 cores (8 at once): 9 runs in one round, 17 in two of 9; 13 stay 8 + 5 (12 + 1 is
+    # longer).
+    assert [sweep.balanced_jobs(r, cores=16) for r in (8, 9, 12, 13, 17, 40)] == [
+        8, 9, 12, 8, 9, 8]
