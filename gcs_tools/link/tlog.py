@@ -198,9 +198,10 @@ _Decoded = TypeVar("_Decoded")
 
 def _scan(data: bytes, wanted: frozenset[int] | None,
           decode: Callable[[int, int, int], _Decoded | None]) -> Iterator[tuple[int, _Decoded]]:
-    """(stamp, ``decode(start, end, msg_id)``) of every record of a tlog's bytes whose message id
-    is ``wanted`` (all when None), in file order: the rules of :func:`read_tlog`. ``decode``
-    gives None for a frame that does not decode (bad CRC, an id outside the dialect)."""
+    """(stamp in us, ``decode(start, end, msg_id)``) of every record of a tlog's bytes whose
+    message id is ``wanted`` (all when None), in file order: the rules of :func:`read_tlog`.
+    ``decode`` gives None for a frame that does not decode (bad CRC, an id outside the
+    dialect)."""
     at, end = 0, len(data)
     aligned = True  # False after garbage: each candidate must prove itself by its CRC
     while at + _STAMP.size < end:
@@ -287,20 +288,18 @@ def read_tlog_fields(path: Path | str, fields: Mapping[int, Sequence[str]]) -> I
     picks = {i: mavframe.field_picker(i, n) for i, n in names.items()}
     unpack = mavframe.unpack_frame
 
-    def decode(a: int, b: int, msg_id: int) -> tuple[int, int, tuple] | None:
+    def decode(a: int, b: int, msg_id: int) -> tuple[int, int, int, tuple] | None:
         t = unpack(data, a, b, msg_id)
         if t is not None:  # unsigned MAVLink 2, what the SITL's links send
-            return data[a + 5], data[a + 6], picks[msg_id](t)
+            return msg_id, data[a + 5], data[a + 6], picks[msg_id](t)
         msg = _decode(mav, data[a:b])
         if msg is None:
             return None
-        return (msg.get_srcSystem(), msg.get_srcComponent(),
+        return (msg_id, msg.get_srcSystem(), msg.get_srcComponent(),
                 tuple(getattr(msg, n) for n in names[msg_id]))
 
     wall_of_mark: float | None = None
-    for stamp, (msg_id, sysid, compid, values) in _scan(
-            data, frozenset(names),
-            lambda a, b, i: None if (r := decode(a, b, i)) is None else (i, *r)):
+    for stamp, (msg_id, sysid, compid, values) in _scan(data, frozenset(names), decode):
         if _is_mark(msg_id, sysid, compid):
             wall_of_mark = values[0] * 1e-6
         elif msg_id in fields:

@@ -165,7 +165,7 @@ def _read(tlog: str) -> tuple[dict[int, _Raw], list[tuple[float, int, int, str]]
             texts.append((wall, sysid, v[0], v[1]))
             continue
         r = raw.get(sysid)
-        if r is None:
+        if r is None:  # (not setdefault: that would build a _Raw for every record)
             r = raw[sysid] = _Raw()
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             # Held at t=0 the streams repeat the initial state: one sample per instant.
