@@ -122,7 +122,7 @@ def _instrument(module: str) -> Callable[[], int]:
         for owner, name, label in (
             (client.VehicleLink, "_receive_loop", "receive threads, all told"),
             (client.VehicleLink, "_take_frames", "  take one datagram"),
-            (tlog.TlogWriter, "write_frames", "    tlog its frames"),
+            (tlog.TlogWriter, "write_datagram", "    tlog its frames"),
             (mavframe, "decode_frame", "    decode a message someone reads"),
             (progress.LiveState, "on_datagram", "    live state: hold it (progress line)"),
         ):

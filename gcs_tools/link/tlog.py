@@ -87,36 +87,52 @@ class TlogWriter:
     def write_frames(self, frames: Sequence[bytes], timestamp: float | None = None) -> None:
         """Append raw frames (e.g. all of one datagram) with one timestamp, in one write.
         ``timestamp``: wall-clock s since the epoch they were received (default: now)."""
+        latest = None
+        if self.sim:
+            times = [ms for f in frames if (ms := _time_boot_ms(f)) is not None]
+            latest = max(times) if times else None
+        self._write(frames, latest, timestamp)
+
+    def write_datagram(self, data: bytes, spans: Sequence[tuple[int, int, int]],
+                       timestamp: float | None = None) -> None:
+        """:meth:`write_frames` of the MAVLink 2 frames of one datagram, ``spans`` their
+        (start, end, msg_id) (comms.mavframe.frame_spans): with the ids known, only the
+        streams' frames are read for the simulated time (a ground station tlogs every
+        telemetry datagram of a run, on a CPU the lockstep needs)."""
+        latest = None
+        if self.sim:
+            for start, _end, msg_id in spans:
+                if msg_id in SIM_TIME_IDS:
+                    ms = _head_ms(data, start + _V2_HEADER, data[start + 1])
+                    if latest is None or ms > latest:
+                        latest = ms
+        self._write([data[a:b] for a, b, _ in spans], latest, timestamp)
+
+    def _write(self, frames: Sequence[bytes], latest_ms: int | None,
+               timestamp: float | None) -> None:
+        """The records of ``frames`` (``latest_ms``: the newest time_boot_ms among them, for
+        a "sim" tlog), after a wall mark if one is due, in one write."""
         wall = time.time() if timestamp is None else timestamp
         with self._lock:
             if self._file.closed:
                 return  # a receive thread may outlive the run by one message
+            mark = b""
             if self.sim:
-                data = self._sim_records(frames, wall)
+                if latest_ms is not None and latest_ms > self._sim_ms:
+                    self._sim_ms = latest_ms
+                stamp = _STAMP.pack(int(SIM_EPOCH * 1e6) + self._sim_ms * 1000)
+                if wall - self._last_mark >= WALL_MARK_PERIOD:
+                    self._last_mark = wall
+                    msg = self._mark_mav.system_time_encode(int(wall * 1e6), self._sim_ms)
+                    mark = stamp + bytes(msg.pack(self._mark_mav))
             else:
                 stamp = _STAMP.pack(int(wall * 1e6))
-                data = b"".join(stamp + f for f in frames)
-            self._file.write(data)
+            self._file.write(mark + stamp + stamp.join(frames) if frames else mark)
             self.count += len(frames)
             now = time.monotonic()
             if now - self._last_flush >= self._flush_interval:
                 self._file.flush()
                 self._last_flush = now
-
-    def _sim_records(self, frames: Sequence[bytes], wall: float) -> bytes:
-        """The records of ``frames`` stamped in simulated time, after a wall mark if due."""
-        for f in frames:
-            ms = _time_boot_ms(f)
-            if ms is not None and ms > self._sim_ms:
-                self._sim_ms = ms
-        stamp = _STAMP.pack(int(SIM_EPOCH * 1e6) + self._sim_ms * 1000)
-        out = []
-        if wall - self._last_mark >= WALL_MARK_PERIOD:
-            self._last_mark = wall
-            mark = self._mark_mav.system_time_encode(int(wall * 1e6), self._sim_ms)
-            out.append(stamp + bytes(mark.pack(self._mark_mav)))
-        out.extend(stamp + f for f in frames)
-        return b"".join(out)
 
     def flush(self) -> None:
         with self._lock:
@@ -153,8 +169,13 @@ def _time_boot_ms(frame: bytes) -> int | None:
         return None
     if msgid not in SIM_TIME_IDS:
         return None
-    plen = frame[1]
-    return int.from_bytes(frame[head:head + min(plen, 4)], "little")
+    return _head_ms(frame, head, frame[1])
+
+
+def _head_ms(data: bytes, payload_at: int, plen: int) -> int:
+    """The uint32 that leads a payload of ``plen`` bytes at ``data[payload_at]`` (the
+    streams' time_boot_ms): MAVLink 2 cuts trailing zeros, so what is missing of it is zero."""
+    return int.from_bytes(data[payload_at:payload_at + min(plen, 4)], "little")
 
 
 def _frame_length(data: bytes, at: int) -> tuple[int, int] | None:

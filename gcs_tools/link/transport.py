@@ -313,7 +313,7 @@ class MavlinkTransport:
         """A datagram of whole, valid, unsigned frames: tlog them as they are, decode only
         the messages someone reads (module docstring)."""
         if self.tlog is not None:
-            self.tlog.write_frames([data[a:b] for a, b, _ in spans], now)
+            self.tlog.write_datagram(data, spans, now)
         wanted = self._wanted()
         for a, b, msg_id in spans:
             if wanted is None or msg_id in wanted:

@@ -58,3 +58,33 @@ def test_wall_clock_tlogs_are_unchanged(tmp_path: Path) -> None:
     assert [w for _, w, _ in read_tlog_wall(path)] == [1234.5, 1234.5]
     with pytest.raises(ValueError, match="clock"):
         TlogWriter(tmp_path / "x.tlog", clock="gps")
+
+
+def test_a_datagram_is_written_as_its_frames_are(tmp_path: Path) -> None:
+    """TlogWriter.write_datagram (the ground station's receive path) writes the bytes
+    write_frames writes for the same frames: stamps, marks and simulated time alike."""
+    from comms.mavframe import frame_spans
+
+    mav = M.MAVLink(None, 2, 1)
+    wall0 = 1_800_000_000.0
+    datagrams = []
+    for k in range(50):  # zero fields at the end are cut (t = 0: a one-byte payload)
+        msgs = [mav.named_value_float_encode(100 * k, b"u_c", 0.0),
+                mav.nav_controller_output_encode(0, 0, 0, 0, 0, 0.1 * k, 0, 0),
+                mav.local_position_ned_encode(100 * k + 50, 1.0, 2.0, 0, 0, 0, 0),
+                mav.heartbeat_encode(12, 12, 0, 0, 0)]
+        datagrams.append(b"".join(bytes(m.pack(mav)) for m in msgs))
+    for clock in ("sim", "wall"):
+        with TlogWriter(tmp_path / f"frames-{clock}.tlog", clock=clock) as a, \
+                TlogWriter(tmp_path / f"datagram-{clock}.tlog", clock=clock) as b:
+            for k, data in enumerate(datagrams):
+                spans = frame_spans(data)
+                assert spans is not None and len(spans) == 4
+                a.write_frames([data[s:e] for s, e, _ in spans], wall0 + 0.004 * k)
+                b.write_datagram(data, spans, wall0 + 0.004 * k)
+        frames = (tmp_path / f"frames-{clock}.tlog").read_bytes()
+        assert frames == (tmp_path / f"datagram-{clock}.tlog").read_bytes()
+    last = [(s - SIM_EPOCH, m.get_type()) for s, m in read_tlog(tmp_path / "datagram-sim.tlog")]
+    assert last[-1] == (pytest.approx(4.95), "HEARTBEAT")
+    # A mark at most every 10 ms of wall time: at datagrams 0, 3, 6, ... (4 ms apart).
+    assert sum(1 for _, t in last if t == "SYSTEM_TIME") == 17
