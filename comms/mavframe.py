@@ -237,10 +237,14 @@ def field_picker(msg_id: int, names: Sequence[str]) -> Callable[[tuple], tuple]:
     """A function from the wire-order tuple of a ``msg_id`` payload (:func:`unpack_frame`) to
     the values of its fields ``names``, as pymavlink's message holds them (a char array cut
     at its first NUL and decoded as ASCII, as the dialect's generated constructors do).
-    Only scalar and char-array fields; ``KeyError``/``ValueError`` name a field that is not."""
+    Only scalar and char-array fields: ``ValueError`` names another (or an unknown id)."""
+    if msg_id not in _FIELDS:
+        raise ValueError(f"message id {msg_id} is not in the common dialect")
     cls, fields = _FIELDS[msg_id]
     picks = []
     for name in names:
+        if name not in cls.fieldnames:
+            raise ValueError(f"{cls.msgname} has no field {name!r}")
         order = cls.fieldnames.index(name)
         tip, n = fields[order]
         if n != 1:

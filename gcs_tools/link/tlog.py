@@ -214,6 +214,13 @@ def _decode(mav: mavlink.MAVLink, frame: bytes) -> mavlink.MAVLink_message | Non
     return None if isinstance(msg, mavlink.MAVLink_unknown) else msg
 
 
+def _judge() -> mavlink.MAVLink:
+    """pymavlink's decoder for the frames the fast paths leave to it (:func:`_decode`)."""
+    mav = mavlink.MAVLink(None)
+    mav.robust_parsing = True
+    return mav
+
+
 _Decoded = TypeVar("_Decoded")
 
 
@@ -257,9 +264,7 @@ def read_tlog(
     are no record (garbage) the reader moves on byte by byte and takes up again at the first
     record whose frame decodes; a truncated last record (a run killed while writing) ends it.
     """
-    data = Path(path).read_bytes()
-    mav = mavlink.MAVLink(None)
-    mav.robust_parsing = True
+    data, mav = Path(path).read_bytes(), _judge()
     wanted = None if msg_ids is None else frozenset(msg_ids)
     for stamp, msg in _scan(data, wanted, lambda a, b, _id: _decode(mav, data[a:b])):
         yield stamp * 1e-6, msg
@@ -299,9 +304,7 @@ def read_tlog_fields(path: Path | str, fields: Mapping[int, Sequence[str]]) -> I
     record: about half the cost (the run report reads every position, attitude and formation
     value of a run). Frames the fast path does not take (MAVLink 1, signed) go through
     pymavlink. SYSTEM_TIME is not among the ids: its records are the marks."""
-    data = Path(path).read_bytes()
-    mav = mavlink.MAVLink(None)
-    mav.robust_parsing = True
+    data, mav = Path(path).read_bytes(), _judge()
     mark = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
     if mark in fields:
         raise ValueError("SYSTEM_TIME records are the wall-time marks: read them with read_tlog")
